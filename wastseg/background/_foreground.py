@@ -279,33 +279,49 @@ def _hysteresis(
 
 @njit(cache=True, nogil=True)
 def _hysteresis_kernel(height, hi, lo):
-    # One pass: a flood fill over the weak pixels from every not yet reached strong pixel
-    # (cv2 connected components + a lookup cost three full-frame passes more).
+    # Two passes: classify every pixel into a zero-bordered state image (0 below ``lo``,
+    # 1 weak, 2 strong, 3 reached), then flood the weak pixels from every strong pixel not yet
+    # reached, in raster order. The border spares the flood its bounds checks (cv2 connected
+    # components + a lookup cost three full-frame passes more).
     h, w = height.shape
+    wp = w + 2
+    state = np.zeros((h + 2) * wp, np.uint8)
+    for y in range(h):
+        row = (y + 1) * wp + 1
+        for x in range(w):
+            v = height[y, x]
+            strong = v > hi[y, x]
+            state[row + x] = np.uint8(strong) + np.uint8(strong | (v > lo[y, x]))
     cand = np.zeros((h, w), np.bool_)
     lab = np.zeros((h, w), np.int32)
-    stack = np.empty(h * w, np.int32)
+    stack_y = np.empty(h * w, np.int32)
+    stack_x = np.empty(h * w, np.int32)
     n = 1
     for y in range(h):
+        row = (y + 1) * wp + 1
         for x in range(w):
-            if lab[y, x] != 0 or not (height[y, x] > hi[y, x]):
+            if state[row + x] != 2:
                 continue
+            state[row + x] = 3
             lab[y, x] = n
             cand[y, x] = True
-            stack[0] = y * w + x
+            stack_y[0] = y
+            stack_x[0] = x
             top = 1
             while top > 0:
                 top -= 1
-                qy, qx = divmod(stack[top], w)
-                for ny in range(max(qy - 1, 0), min(qy + 2, h)):
-                    for nx in range(max(qx - 1, 0), min(qx + 2, w)):
-                        if lab[ny, nx] != 0:
-                            continue
-                        v = height[ny, nx]
-                        if v > lo[ny, nx] or v > hi[ny, nx]:
-                            lab[ny, nx] = n
-                            cand[ny, nx] = True
-                            stack[top] = ny * w + nx
+                qy = stack_y[top]
+                qx = stack_x[top]
+                for dy in range(-1, 2):
+                    k0 = (qy + 1 + dy) * wp + 1 + qx
+                    for dx in range(-1, 2):
+                        s = state[k0 + dx]
+                        if s == 1 or s == 2:
+                            state[k0 + dx] = 3
+                            lab[qy + dy, qx + dx] = n
+                            cand[qy + dy, qx + dx] = True
+                            stack_y[top] = qy + dy
+                            stack_x[top] = qx + dx
                             top += 1
             n += 1
     return cand, lab, n
@@ -465,22 +481,71 @@ def _fill_holes(mask: np.ndarray, has_height: np.ndarray, max_hole_px: int) -> n
     if not depthless.any():
         return mask
     n, lab = cv2.connectedComponents(holes.view(np.uint8), connectivity=4, ltype=cv2.CV_32S)
-    area = np.bincount(lab[holes], minlength=n)
-    fill = (area <= max_hole_px) & (2 * np.bincount(lab[depthless], minlength=n) >= area)
+    area, n_depthless = _hole_counts(lab, depthless, n)
+    fill = (area <= max_hole_px) & (2 * n_depthless >= area)
     fill[0] = False
+    if not fill.any():
+        return mask
     out = mask.copy()
-    out[r0:r1, c0:c1] |= np.take(fill, lab)
+    _fill_where(out[r0:r1, c0:c1], lab, fill)
     return out
+
+
+@njit(cache=True, nogil=True)
+def _hole_counts(lab, depthless, n):
+    """Pixels of each label 0..n-1 and how many of them are ``depthless`` (int64, int64)."""
+    area = np.zeros(n, np.int64)
+    dl = np.zeros(n, np.int64)
+    h, w = lab.shape
+    for y in range(h):
+        for x in range(w):
+            v = lab[y, x]
+            area[v] += 1
+            dl[v] += depthless[y, x]
+    return area, dl
+
+
+@njit(cache=True, nogil=True)
+def _fill_where(out, lab, fill):
+    """``out |= fill[lab]`` in place (``out`` may be a view)."""
+    h, w = lab.shape
+    for y in range(h):
+        for x in range(w):
+            if fill[lab[y, x]]:
+                out[y, x] = True
 
 
 def _label(mask: np.ndarray, min_area_px: int) -> tuple[np.ndarray, int]:
     """8-connected components of at least ``min_area_px`` pixels, numbered 1..N (int32)."""
     n, lab = cv2.connectedComponents(mask.view(np.uint8), connectivity=8, ltype=cv2.CV_32S)
-    keep = np.bincount(lab[mask], minlength=n) >= min_area_px
+    keep = _areas(lab, n) >= min_area_px  # (cv2's WithStats costs 5x: centroids in double)
     keep[0] = False
     n_keep = int(keep.sum())
     if n_keep == n - 1:  # cv2 numbers components 1..n-1 in raster order already
         return lab, n_keep
     lut = np.zeros(n, np.int32)
     lut[keep] = np.arange(1, n_keep + 1, dtype=np.int32)
-    return np.take(lut, lab), n_keep
+    _relabel_inplace(lab, lut)
+    return lab, n_keep
+
+
+@njit(cache=True, nogil=True)
+def _areas(lab, n):
+    """Pixels of each label 0..n-1 (int64)."""
+    area = np.zeros(n, np.int64)
+    h, w = lab.shape
+    for y in range(h):
+        for x in range(w):
+            area[lab[y, x]] += 1
+    return area
+
+
+@njit(cache=True, nogil=True)
+def _relabel_inplace(lab, lut):
+    """``lab[...] = lut[lab]`` without a temporary (``np.take`` costs twice as much)."""
+    h, w = lab.shape
+    for y in range(h):
+        for x in range(w):
+            v = lab[y, x]
+            if v != 0:
+                lab[y, x] = lut[v]
