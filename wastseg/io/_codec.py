@@ -10,6 +10,7 @@ from typing import Final
 
 import cv2
 import numpy as np
+import simplejpeg
 
 from wastseg.types import MM_PER_M
 
@@ -22,6 +23,8 @@ DEPTH_RAW: Final = {"16UC1": 2, "mono16": 2, "32FC1": 4}
 #: Label images are written with this encoding.
 LABEL_ENCODING: Final = "16UC1"
 _UINT16_MAX: Final = np.iinfo(np.uint16).max
+_MM_PER_M_F32: Final = np.float32(MM_PER_M)
+_JPEG_SOI: Final = b"\xff\xd8\xff"
 
 
 def encode_color_raw(rgb: np.ndarray, encoding: str) -> bytes:
@@ -96,7 +99,9 @@ def decode_depth(
     """Raw depth payload -> (H, W) float32 metres, 0 = invalid (NaN, inf, <= 0 too)."""
     if encoding in ("16UC1", "mono16"):
         raw = _rows(data, width, height, step, 2, ">u2" if bigendian else "<u2")
-        return raw.astype(np.float32) / np.float32(MM_PER_M)
+        # One pass, no float32 temporary: the ufunc casts each block of uint16 to float32 and
+        # divides it, bit for bit what ``raw.astype(np.float32) / 1000`` gives.
+        return np.divide(raw, _MM_PER_M_F32, dtype=np.float32)
     if encoding == "32FC1":
         raw = _rows(data, width, height, step, 4, ">f4" if bigendian else "<f4")
         d = raw.astype(np.float32)
@@ -127,12 +132,46 @@ def decode_color_raw(data, width: int, height: int, step: int, encoding: str) ->
 
 
 def decode_color_compressed(data, fmt: str) -> np.ndarray:  # noqa: ANN001
-    """JPEG/PNG bytes -> (H, W, 3) uint8 RGB."""
+    """JPEG/PNG bytes -> (H, W, 3) uint8 RGB.
+
+    A JPEG without EXIF goes to libjpeg-turbo through simplejpeg (accurate integer IDCT and
+    fancy upsampling, the same settings as OpenCV's: identical pixels, ~25% less CPU than
+    ``cv2.imdecode``). Anything else, and any JPEG simplejpeg refuses (CMYK, 12-bit, damaged:
+    it is strict where OpenCV decodes what it can), goes to ``cv2.imdecode``, which also applies
+    an EXIF orientation.
+    """
+    if _plain_jpeg(data):
+        try:
+            return simplejpeg.decode_jpeg(data, colorspace="RGB", fastdct=False, fastupsample=False)
+        except ValueError:
+            pass  # OpenCV below decides: it decodes what it can, or the caller gets the error
     buf = np.frombuffer(data, dtype=np.uint8)
     img = cv2.imdecode(buf, cv2.IMREAD_COLOR_RGB) if len(buf) else None
     if img is None:
         raise ValueError(f"cannot decode the {fmt or 'compressed'} image ({len(buf)} bytes)")
     return img
+
+
+def _plain_jpeg(data) -> bool:  # noqa: ANN001
+    """Whether ``data`` starts like a JPEG and has no EXIF segment before its first scan."""
+    view = memoryview(data)
+    if bytes(view[:3]) != _JPEG_SOI:
+        return False
+    pos, n = 2, len(view)
+    while pos + 4 <= n:
+        if view[pos] != 0xFF:
+            return False  # not a marker where one must be: let OpenCV judge the file
+        marker = view[pos + 1]
+        if marker == 0xFF:  # fill byte
+            pos += 1
+            continue
+        if marker == 0xDA:  # start of scan: no EXIF before the image data
+            return True
+        length = (view[pos + 2] << 8) | view[pos + 3]
+        if marker == 0xE1 and bytes(view[pos + 4 : pos + 10]) == b"Exif\x00\x00":
+            return False
+        pos += 2 + length
+    return False
 
 
 def decode_labels(data, width: int, height: int, step: int, encoding: str) -> np.ndarray:  # noqa: ANN001

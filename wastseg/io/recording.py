@@ -433,7 +433,7 @@ class Recording:
             )
         k = self._intrinsics_for(t, depth.shape)
         notes = []
-        if not (depth > 0).any():
+        if not depth.any():  # depth is never negative or NaN, so nonzero = valid
             notes.append(f"{self.path}: {d_topic} at log time {t}: depth image has no valid pixel")
         frame = Frame(rgb, depth, k, t, key=f"{self._key_prefix}#{i}")
         return frame, notes
