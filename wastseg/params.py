@@ -390,6 +390,34 @@ class RefineParams(StageParams):
     min_fragment_px: int = param(
         40, min=0, max=5000, unit="px", help="fragments smaller than this join a neighbour"
     )
+    split_necks: bool = param(
+        True,
+        help="cut a piece off a segment where its outline pinches along inner edges or "
+        "ambiguous pixels (beyond the paper)",
+    )
+    neck_min_depth_px: float = param(
+        3.0, min=0.5, max=50.0, step=0.5, unit="px", help="depth of each concave point of a neck"
+    )
+    neck_max_ratio: float = param(
+        1.3,
+        min=0.1,
+        max=5.0,
+        step=0.05,
+        help="neck length / sqrt(area of the piece it cuts off), at most",
+    )
+    neck_min_support: float = param(
+        0.8,
+        min=0.0,
+        max=1.0,
+        step=0.05,
+        help="share of the cut on inner edges or ambiguous pixels, at least",
+    )
+    neck_min_piece_px: int = param(
+        100, min=1, max=100000, unit="px", help="smallest piece a neck cut takes off"
+    )
+    neck_max_piece_px: int = param(
+        2000, min=1, max=1000000, unit="px", help="largest piece a neck cut takes off"
+    )
 
 
 STAGE_CLASSES: Final = (
@@ -557,6 +585,7 @@ PAPER_PRESET: Final[dict[str, Any]] = {
     "ambiguous.shrink": False,
     "ambiguous.rim_close": False,
     "relabel.new_body_px": 0,
+    "refine.split_necks": False,
 }
 
 PRESETS: Final[dict[str, dict[str, Any]]] = {"default": {}, "paper": PAPER_PRESET}

@@ -43,6 +43,7 @@ from wastseg.ambiguous import Ambiguity, CandidateRegion, ambiguous_regions
 from wastseg.background import foreground
 from wastseg.cache import MISSING, StageCache, stage_key
 from wastseg.edges import depth_edges, inner_edges
+from wastseg.necks import neck_support
 from wastseg.objects import ObjectInstance, objects
 from wastseg.params import Params
 from wastseg.relabel import refine, relabel
@@ -117,8 +118,11 @@ def _relabel(sp: Superpixels, amb: Ambiguity, inner: np.ndarray, p: Any) -> tupl
     return (relabel(sp, amb, p, inner_edges=inner),)
 
 
-def _refine(relabeled: np.ndarray, p: Any) -> tuple[Any, ...]:
-    return (refine(relabeled, p),)
+def _refine(
+    relabeled: np.ndarray, inner: np.ndarray, ambiguous: np.ndarray, p: Any
+) -> tuple[Any, ...]:
+    support = neck_support(inner, ambiguous) if p.split_necks else None
+    return (refine(relabeled, p, support),)
 
 
 def _objects(frame: Frame, labels: np.ndarray) -> tuple[Any, ...]:
@@ -151,7 +155,7 @@ STAGES: tuple[Stage, ...] = (
         ("amb", "borderline", "ambiguous", "bodies", "regions"),
     ),
     Stage("relabel", _relabel, "relabel", ("sp", "amb", "inner_edges"), ("relabeled",)),
-    Stage("refine", _refine, "refine", ("relabeled",), ("labels",)),
+    Stage("refine", _refine, "refine", ("relabeled", "inner_edges", "ambiguous"), ("labels",)),
     Stage("objects", _objects, None, ("frame", "labels"), ("objects",)),
 )
 

@@ -26,6 +26,7 @@ import numpy as np
 from numba import njit
 
 from wastseg.ambiguous import Ambiguity, components
+from wastseg.necks import split_necks
 from wastseg.params import RefineParams, RelabelParams
 from wastseg.superpixels import Superpixels
 
@@ -151,19 +152,25 @@ def _new_bodies(
     np.copyto(out, take, where=take > 0)
 
 
-def refine(labels: np.ndarray, p: RefineParams) -> np.ndarray:
-    """Give isolated fragments their neighbours' label; make labels consecutive 1..N.
+def refine(
+    labels: np.ndarray, p: RefineParams, neck_support: np.ndarray | None = None
+) -> np.ndarray:
+    """Give isolated fragments their neighbours' label; split necks; make labels consecutive.
 
     A fragment is a 4-connected piece of one label that is not the label's largest piece, or
     is smaller than ``min_fragment_px``; it takes the label most common on its outer boundary
     (4-neighbours with another nonzero label). A fragment without labelled neighbours keeps
-    its label. Two passes settle fragments that only touch other fragments.
+    its label. Two passes settle fragments that only touch other fragments. Then, with
+    ``p.split_necks`` and a ``neck_support``, segments are cut where their outline pinches
+    (:func:`wastseg.necks.split_necks`).
 
     Parameters
     ----------
     labels : (H, W) integer ndarray
         0 = background.
     p : RefineParams
+    neck_support : (H, W) bool ndarray, optional
+        Where a neck cut may run (:func:`wastseg.necks.neck_support`); None: no neck cuts.
 
     Returns
     -------
@@ -188,6 +195,8 @@ def refine(labels: np.ndarray, p: RefineParams) -> np.ndarray:
     for _ in range(2):
         if not _refine_pass(work, p.min_fragment_px):
             break
+    if p.split_necks and neck_support is not None:
+        work = split_necks(work, np.asarray(neck_support, bool)[crop], p)
     out[crop] = work
     return consecutive(out)
 
