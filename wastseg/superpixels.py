@@ -166,27 +166,72 @@ def superpixels(
 def _feature_crop(
     rgb: np.ndarray, depth: np.ndarray, mask: np.ndarray, sigma: float
 ) -> tuple[np.ndarray, np.ndarray]:
-    # OpenCV calls only: numpy broadcasting and boolean indexing cost several ms a pass here
-    mu8 = mask.view(np.uint8)
+    # OpenCV for the filters, one numba pass before and one after them for the per-pixel
+    # arithmetic (numpy broadcasting, boolean indexing and single-op cv2 calls cost several
+    # ms a frame here); the values are those of the OpenCV expressions they replace.
     rgb = np.ascontiguousarray(rgb)
     if sigma > 0:  # smoothing the 8-bit colour before LAB: a third of the cost of masked LAB
         rgb = cv2.GaussianBlur(rgb, (0, 0), sigma)
-    lab = cv2.transform(cv2.cvtColor(rgb, cv2.COLOR_RGB2LAB).astype(np.float32), LAB8_TO_LAB)
-    vu8 = cv2.bitwise_and((depth > 0).view(np.uint8), mu8)
-    vf = vu8.astype(np.float32)
-    dmm = cv2.multiply(np.ascontiguousarray(depth, np.float32), vf, scale=MM_PER_M)
+    lab8 = cv2.cvtColor(rgb, cv2.COLOR_RGB2LAB)
+    valid, dmm = _valid_depth_mm(np.ascontiguousarray(depth, np.float32), mask, MM_PER_M)
     s = sigma if sigma > 0 else 0.8  # depth holes need a kernel even when colour is unsmoothed
     dnum = cv2.GaussianBlur(dmm, (0, 0), s)
-    dden = cv2.GaussianBlur(vf, (0, 0), s)
-    ok = dden > 1e-3
-    filled = cv2.divide(dnum, np.maximum(dden, np.float32(1e-3)))
-    if sigma <= 0:
-        np.copyto(filled, dmm, where=vu8.view(bool))
-    holes = mask & ~ok
-    if holes.any():
-        valid = vu8.view(bool)
-        filled[holes] = np.median(dmm[valid]) if valid.any() else 0.0
-    return cv2.bitwise_and(lab, lab, mask=mu8), cv2.bitwise_and(filled, filled, mask=mu8)
+    dden = cv2.GaussianBlur(valid, (0, 0), s)
+    lab, filled, n_holes = _finish_features(
+        lab8, LAB8_TO_LAB, mask, dnum, dden, dmm, valid, sigma <= 0
+    )
+    if n_holes:
+        vb = valid != 0
+        holes = mask & ~(dden > 1e-3)
+        filled[holes] = np.median(dmm[vb]) if vb.any() else 0.0
+    return lab, filled
+
+
+@njit(cache=True, nogil=True)
+def _valid_depth_mm(depth, mask, scale):
+    """``valid`` = float32 1/0 (depth > 0 inside ``mask``) and ``depth * scale * valid``."""
+    h, w = depth.shape
+    valid = np.empty((h, w), np.float32)
+    dmm = np.empty((h, w), np.float32)
+    s = np.float32(scale)
+    for y in range(h):
+        for x in range(w):
+            z = depth[y, x]
+            v = np.float32(1.0) if (z > 0 and mask[y, x]) else np.float32(0.0)
+            valid[y, x] = v
+            dmm[y, x] = (s * z) * v
+    return valid, dmm
+
+
+@njit(cache=True, nogil=True)
+def _finish_features(lab8, m, mask, dnum, dden, dmm, valid, keep_valid):
+    """LAB in its units from OpenCV's 8-bit LAB (``m``: diagonal scale and offset) and the
+    normalised depth ``dnum / max(dden, 1e-3)`` (``dmm`` itself at valid pixels when
+    ``keep_valid``), both 0 off ``mask``; also the number of mask pixels the depth kernel did
+    not reach (holes)."""
+    h, w = mask.shape
+    lab = np.zeros((h, w, 3), np.float32)
+    filled = np.zeros((h, w), np.float32)
+    m00, m03 = m[0, 0], m[0, 3]
+    m11, m13 = m[1, 1], m[1, 3]
+    m22, m23 = m[2, 2], m[2, 3]
+    eps = np.float32(1e-3)
+    holes = 0
+    for y in range(h):
+        for x in range(w):
+            if not mask[y, x]:
+                continue
+            lab[y, x, 0] = m00 * np.float32(lab8[y, x, 0]) + m03
+            lab[y, x, 1] = m11 * np.float32(lab8[y, x, 1]) + m13
+            lab[y, x, 2] = m22 * np.float32(lab8[y, x, 2]) + m23
+            d = dden[y, x]
+            if keep_valid and valid[y, x] != 0:
+                filled[y, x] = dmm[y, x]
+            else:
+                filled[y, x] = dnum[y, x] / max(d, eps)
+            if not d > eps:
+                holes += 1
+    return lab, filled, holes
 
 
 def adjacency_pairs(labels: np.ndarray) -> np.ndarray:
@@ -538,6 +583,35 @@ def _accumulate(labels, n, local, lab, depth_mm):
     return sums, region, np.unique(codes[:m])
 
 
+@njit(cache=True, nogil=True)
+def _symmetric_csr(codes, n):
+    """Canonical CSR structure (int32 ``indptr``, ``indices``; columns sorted in every row) of
+    the symmetric 0/1 matrix with an entry at (a, b) and (b, a) for every sorted unique code
+    ``(a + 1) * (n + 1) + (b + 1)``, a < b -- what scipy's COO -> CSR conversion gives, without
+    its sort. In code order, the entries below the diagonal reach every row by increasing
+    column, then those above it."""
+    m = codes.shape[0]
+    indptr = np.zeros(n + 1, np.int32)
+    for e in range(m):
+        indptr[codes[e] // (n + 1)] += 1
+        indptr[codes[e] % (n + 1)] += 1
+    for i in range(1, n + 1):  # row r's count sits at r + 1 (ids are 1-based)
+        indptr[i] += indptr[i - 1]
+    fill = indptr[:n].copy()
+    indices = np.empty(2 * m, np.int32)
+    for e in range(m):  # (b, a): rows fill with their smaller neighbours first
+        a = codes[e] // (n + 1) - 1
+        b = codes[e] % (n + 1) - 1
+        indices[fill[b]] = a
+        fill[b] += 1
+    for e in range(m):
+        a = codes[e] // (n + 1) - 1
+        b = codes[e] % (n + 1) - 1
+        indices[fill[a]] = b
+        fill[a] += 1
+    return indptr, indices
+
+
 def _features(
     labels: np.ndarray,
     sp: np.ndarray,
@@ -554,11 +628,8 @@ def _features(
     mean[:, 4] += box[2]
     mean[:, 5] += box[0]
     mean = mean.astype(np.float32)
-    a, b = codes // (n + 1) - 1, codes % (n + 1) - 1
-    adj = sparse.csr_matrix(
-        (np.ones(2 * len(a), bool), (np.concatenate([a, b]), np.concatenate([b, a]))),
-        shape=(n, n),
-    )
+    indptr, indices = _symmetric_csr(codes, n)
+    adj = sparse.csr_matrix((np.ones(len(indices), bool), indices, indptr), shape=(n, n))
     return Superpixels(
         labels=labels,
         n=n,
