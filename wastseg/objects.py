@@ -158,15 +158,16 @@ def objects(
     rows = np.flatnonzero(lab.any(axis=1))
     if rows.size == 0:
         return ()
-    cols = np.flatnonzero(lab.any(axis=0))
+    cols = np.flatnonzero(lab[rows[0] : rows[-1] + 1].any(axis=0))
     y0, x0 = int(rows[0]), int(cols[0])
     crop = (slice(y0, int(rows[-1]) + 1), slice(x0, int(cols[-1]) + 1))
     lc = np.ascontiguousarray(lab[crop])
     n = int(lc.max())
     k = intrinsics
+    dc = np.ascontiguousarray(depth[crop], np.float32)
     st = _measure(
         lc,
-        np.ascontiguousarray(depth[crop], np.float32),
+        dc,
         n,
         float(x0),
         float(y0),
@@ -179,16 +180,18 @@ def objects(
         TOP_PERCENTILE / 100.0,
         (GRASP_RADIUS_MM / MM_PER_M) ** 2,
     )
-    area, count, sums, cov, grasp, grasp_px, near_sum, near_cov, near_n, box, pts = st
+    area, count, sums, cov, grasp, grasp_px, near_sum, near_cov, near_n, box = st
     centre = sums / np.maximum(count, 1)[:, None]
     axes = np.zeros((n, 3, 3))
-    for j in np.flatnonzero(count > 0):
-        _, vecs = np.linalg.eigh(cov[j] / count[j] - np.outer(centre[j], centre[j]))
-        r = vecs[:, ::-1].copy()  # largest spread first
-        if np.linalg.det(r) < 0:
-            r[:, -1] *= -1
-        axes[j] = r
-    lo, hi = _extents(lc, pts, centre, axes)
+    seen = np.flatnonzero(count > 0)
+    if seen.size:  # one batched eigh/det: LAPACK per matrix as before, no Python loop
+        c = centre[seen]
+        _, vecs = np.linalg.eigh(cov[seen] / count[seen, None, None] - c[:, :, None] * c[:, None])
+        r = vecs[:, :, ::-1].copy()  # largest spread first
+        r[np.linalg.det(r) < 0, :, -1] *= -1
+        axes[seen] = r
+    normals = _normals_from_moments(near_sum, near_cov, near_n, u)
+    lo, hi = _extents(lc, dc, float(x0), float(y0), k.fx, k.fy, k.cx, k.cy, centre, axes)
     out = []
     nan3 = np.full(3, np.nan)
     for j in np.flatnonzero(area > 0):
@@ -221,7 +224,7 @@ def objects(
                 area_px=int(area[j]),
                 centroid_m=centre[j].copy(),
                 obb=obb,
-                top_normal=_normal_from_moments(near_sum[j], near_cov[j], near_n[j], u),
+                top_normal=normals[j],
                 grasp_point_m=grasp[j].copy(),
                 grasp_px=(int(grasp_px[j, 0]), int(grasp_px[j, 1])),
                 contour=contour,
@@ -230,23 +233,36 @@ def objects(
     return tuple(out)
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _point(x, y, z, x0, y0, fx, fy, cx, cy):
+    """Camera-frame point of crop pixel (x, y) at depth z (m): the one formula every pass
+    uses, so a recomputed point is bit-identical to the first."""
+    return (x + x0 - cx) * z / fx, (y + y0 - cy) * z / fy
+
+
 @njit(cache=True, nogil=True)
-def _extents(lab, pts, centre, axes):
+def _extents(lab, depth, x0, y0, fx, fy, cx, cy, centre, axes):
     """Per label: min and max of its valid points' coordinates along its box axes."""
     n = centre.shape[0]
     lo = np.full((n, 3), np.inf)
     hi = np.full((n, 3), -np.inf)
     h, w = lab.shape
+    pt = np.empty(3)
     for y in range(h):
         for x in range(w):
             v = lab[y, x]
-            if v == 0 or pts[y, x, 2] <= 0:
+            if v == 0:
                 continue
+            z = np.float64(depth[y, x])
+            if z <= 0:
+                continue
+            pt[0], pt[1] = _point(x, y, z, x0, y0, fx, fy, cx, cy)
+            pt[2] = z
             j = v - 1
             for a in range(3):
                 t = 0.0
                 for b in range(3):
-                    t += (pts[y, x, b] - centre[j, b]) * axes[j, b, a]
+                    t += (pt[b] - centre[j, b]) * axes[j, b, a]
                 lo[j, a] = min(lo[j, a], t)
                 hi[j, a] = max(hi[j, a], t)
     return lo, hi
@@ -255,42 +271,51 @@ def _extents(lab, pts, centre, axes):
 @njit(cache=True, nogil=True)
 def _measure(lab, depth, n, x0, y0, fx, fy, cx, cy, up, band, pct, r2):
     """Per label 1..n: area, valid count, point sums and second moments, grasp point, and
-    the moments of the top-region points within ``sqrt(r2)`` of the grasp point."""
+    the moments of the top-region points within ``sqrt(r2)`` of the grasp point.
+
+    Points and heights are recomputed from the depth in every pass instead of being kept
+    in (h, w) images: on a 640x480 crop those cost ~10 MB of fresh pages a call."""
     h, w = lab.shape
     area = np.zeros(n, np.int64)
     count = np.zeros(n, np.int64)
     sums = np.zeros((n, 3))
     cov = np.zeros((n, 3, 3))
-    pts = np.zeros((h, w, 3))
-    height = np.full((h, w), -np.inf)
     box = np.empty((n, 4), np.int64)  # x0, y0, x1, y1 (end-exclusive), crop coordinates
     box[:, 0] = w
     box[:, 1] = h
     box[:, 2] = 0
     box[:, 3] = 0
+    u0, u1, u2 = up[0], up[1], up[2]
     for y in range(h):
         for x in range(w):
             v = lab[y, x]
             if v == 0:
                 continue
-            area[v - 1] += 1
-            box[v - 1, 0] = min(box[v - 1, 0], x)
-            box[v - 1, 1] = min(box[v - 1, 1], y)
-            box[v - 1, 2] = max(box[v - 1, 2], x + 1)
-            box[v - 1, 3] = max(box[v - 1, 3], y + 1)
+            j = v - 1
+            area[j] += 1
+            box[j, 0] = min(box[j, 0], x)
+            box[j, 1] = min(box[j, 1], y)
+            box[j, 2] = max(box[j, 2], x + 1)
+            box[j, 3] = max(box[j, 3], y + 1)
             z = np.float64(depth[y, x])  # float32 in, exact
             if z <= 0:
                 continue
-            p0 = (x + x0 - cx) * z / fx
-            p1 = (y + y0 - cy) * z / fy
-            pts[y, x, 0], pts[y, x, 1], pts[y, x, 2] = p0, p1, z
-            height[y, x] = p0 * up[0] + p1 * up[1] + z * up[2]
-            j = v - 1
+            p0, p1 = _point(x, y, z, x0, y0, fx, fy, cx, cy)
             count[j] += 1
-            for a in range(3):
-                sums[j, a] += pts[y, x, a]
-                for b in range(3):
-                    cov[j, a, b] += pts[y, x, a] * pts[y, x, b]
+            sums[j, 0] += p0
+            sums[j, 1] += p1
+            sums[j, 2] += z
+            c00, c01, c02 = p0 * p0, p0 * p1, p0 * z
+            c11, c12, c22 = p1 * p1, p1 * z, z * z
+            cov[j, 0, 0] += c00
+            cov[j, 0, 1] += c01
+            cov[j, 0, 2] += c02
+            cov[j, 1, 0] += c01  # p1 * p0 == p0 * p1 exactly
+            cov[j, 1, 1] += c11
+            cov[j, 1, 2] += c12
+            cov[j, 2, 0] += c02
+            cov[j, 2, 1] += c12
+            cov[j, 2, 2] += c22
     # the top of each object: the pct-quantile of its heights
     start = np.zeros(n + 1, np.int64)
     for j in range(n):
@@ -300,24 +325,43 @@ def _measure(lab, depth, n, x0, y0, fx, fy, cx, cy, up, band, pct, r2):
     for y in range(h):
         for x in range(w):
             v = lab[y, x]
-            if v != 0 and height[y, x] > -np.inf:
-                hs[fill[v - 1]] = height[y, x]
-                fill[v - 1] += 1
+            if v == 0:
+                continue
+            z = np.float64(depth[y, x])
+            if z <= 0:
+                continue
+            p0, p1 = _point(x, y, z, x0, y0, fx, fy, cx, cy)
+            hs[fill[v - 1]] = p0 * u0 + p1 * u1 + z * u2
+            fill[v - 1] += 1
     top = np.full(n, np.inf)
     for j in range(n):
         if count[j] > 0:
-            seg = np.sort(hs[start[j] : start[j + 1]])
-            top[j] = seg[min(count[j] - 1, int(round(count[j] * pct)))] - band
-    # largest 4-connected piece of each object's top pixels
+            q = min(count[j] - 1, int(round(count[j] * pct)))
+            # the q-th smallest: a selection, not a sort (the same value, in linear time)
+            top[j] = np.partition(hs[start[j] : start[j + 1]], q)[q] - band
+    # top pixels (valid depth, height >= the object's top; 2: NaN depth, which may start a
+    # piece but not join one), then the largest 4-connected piece of each object's top pixels
+    is_top = np.zeros((h, w), np.uint8)
+    for y in range(h):
+        for x in range(w):
+            v = lab[y, x]
+            if v == 0:
+                continue
+            z = np.float64(depth[y, x])
+            if z <= 0:
+                continue
+            p0, p1 = _point(x, y, z, x0, y0, fx, fy, cx, cy)
+            hgt = p0 * u0 + p1 * u1 + z * u2
+            is_top[y, x] = 1 if hgt >= top[v - 1] else (2 if np.isnan(hgt) else 0)
     piece = np.zeros((h, w), np.int32)
-    stack = np.empty(h * w, np.int32)
+    stack = np.empty(max(start[n], 1), np.int32)
     best_piece = np.zeros(n, np.int64)
     best_size = np.zeros(n, np.int64)
     m = 0
     for y in range(h):
         for x in range(w):
             v = lab[y, x]
-            if v == 0 or piece[y, x] != 0 or height[y, x] < top[v - 1]:
+            if is_top[y, x] == 0 or piece[y, x] != 0:
                 continue
             m += 1
             piece[y, x] = m
@@ -333,7 +377,7 @@ def _measure(lab, depth, n, x0, y0, fx, fy, cx, cy, up, band, pct, r2):
                     nx = px + (q == 3) - (q == 2)
                     if ny < 0 or ny >= h or nx < 0 or nx >= w or piece[ny, nx] != 0:
                         continue
-                    if lab[ny, nx] == v and height[ny, nx] >= top[v - 1]:
+                    if lab[ny, nx] == v and is_top[ny, nx] == 1:
                         piece[ny, nx] = m
                         stack[t] = ny * w + nx
                         t += 1
@@ -341,22 +385,28 @@ def _measure(lab, depth, n, x0, y0, fx, fy, cx, cy, up, band, pct, r2):
                 best_size[v - 1] = size
                 best_piece[v - 1] = m
     # the pixels of every object's largest top piece, in raster order (the passes below visit
-    # only them, in the order a full raster scan would)
-    sel = np.empty(h * w, np.int32)
+    # only them, in the order a full raster scan would), with their points
     ns = 0
+    for j in range(n):
+        ns += best_size[j]
+    sel = np.empty(ns, np.int32)
+    sp = np.empty((ns, 3))
+    e = 0
     for y in range(h):
         for x in range(w):
             v = lab[y, x]
             if v != 0 and piece[y, x] != 0 and piece[y, x] == best_piece[v - 1]:
-                sel[ns] = y * w + x
-                ns += 1
+                sel[e] = y * w + x
+                z = np.float64(depth[y, x])
+                sp[e, 0], sp[e, 1] = _point(x, y, z, x0, y0, fx, fy, cx, cy)
+                sp[e, 2] = z
+                e += 1
     # grasp: the top-piece point nearest the top piece's centroid
     tsum = np.zeros((n, 3))
     for e in range(ns):
-        y, x = sel[e] // w, sel[e] % w
-        v = lab[y, x]
+        v = lab[sel[e] // w, sel[e] % w]
         for a in range(3):
-            tsum[v - 1, a] += pts[y, x, a]
+            tsum[v - 1, a] += sp[e, a]
     grasp = np.full((n, 3), np.nan)
     grasp_px = np.full((n, 2), -1, np.int64)
     best_d = np.full(n, np.inf)
@@ -365,44 +415,48 @@ def _measure(lab, depth, n, x0, y0, fx, fy, cx, cy, up, band, pct, r2):
         j = lab[y, x] - 1
         d = 0.0
         for a in range(3):
-            d += (pts[y, x, a] - tsum[j, a] / best_size[j]) ** 2
+            d += (sp[e, a] - tsum[j, a] / best_size[j]) ** 2
         if d < best_d[j]:
             best_d[j] = d
             grasp_px[j, 0], grasp_px[j, 1] = x + int(x0), y + int(y0)
             for a in range(3):
-                grasp[j, a] = pts[y, x, a]
+                grasp[j, a] = sp[e, a]
     near_sum = np.zeros((n, 3))
     near_cov = np.zeros((n, 3, 3))
     near_n = np.zeros(n, np.int64)
     for e in range(ns):
-        y, x = sel[e] // w, sel[e] % w
-        j = lab[y, x] - 1
+        j = lab[sel[e] // w, sel[e] % w] - 1
         d = 0.0
         for a in range(3):
-            d += (pts[y, x, a] - grasp[j, a]) ** 2
+            d += (sp[e, a] - grasp[j, a]) ** 2
         if d > r2:
             continue
         near_n[j] += 1
         for a in range(3):
-            near_sum[j, a] += pts[y, x, a]
+            near_sum[j, a] += sp[e, a]
             for b in range(3):
-                near_cov[j, a, b] += pts[y, x, a] * pts[y, x, b]
-    return area, count, sums, cov, grasp, grasp_px, near_sum, near_cov, near_n, box, pts
+                near_cov[j, a, b] += sp[e, a] * sp[e, b]
+    return area, count, sums, cov, grasp, grasp_px, near_sum, near_cov, near_n, box
 
 
-def _normal_from_moments(s: np.ndarray, c2: np.ndarray, n: int, up: np.ndarray) -> np.ndarray:
-    """Unit normal of the least-squares plane of n points with sum ``s`` and second moments
-    ``c2``, oriented along ``up``; ``up`` itself when there are fewer than 3 points."""
-    if n < 3:
-        return up.copy()
-    mean = s / n
-    _, vecs = np.linalg.eigh(c2 / n - np.outer(mean, mean))
-    nrm = vecs[:, 0]
-    return nrm if nrm @ up >= 0 else -nrm
+def _normals_from_moments(
+    s: np.ndarray, c2: np.ndarray, n: np.ndarray, up: np.ndarray
+) -> np.ndarray:
+    """Per object j: unit normal of the least-squares plane of ``n[j]`` points with sum
+    ``s[j]`` and second moments ``c2[j]``, oriented along ``up``; ``up`` itself when there are
+    fewer than 3 points. (m, 3) float64."""
+    out = np.tile(up, (len(n), 1))
+    fit = np.flatnonzero(n >= 3)
+    if fit.size:
+        mean = s[fit] / n[fit, None]
+        _, vecs = np.linalg.eigh(c2[fit] / n[fit, None, None] - mean[:, :, None] * mean[:, None])
+        for j, nrm in zip(fit, vecs[:, :, 0], strict=True):
+            out[j] = nrm if nrm @ up >= 0 else -nrm
+    return out
 
 
 def _contour(mask: np.ndarray) -> np.ndarray:
-    found, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    found, _ = cv2.findContours(mask.view(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     if not found:
         return np.zeros((0, 2), np.int32)
     best = max(found, key=lambda c: (cv2.contourArea(c), len(c)))
