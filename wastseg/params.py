@@ -234,6 +234,25 @@ class BackgroundParams(StageParams):
     rim_px: int = param(
         3, min=1, max=10, unit="px", help="boundary: depth-less pixels this close to a blob"
     )
+    dropout_fill: bool = param(
+        True,
+        help="boundary: depth-less regions on a blob's edge join it where their colour is the "
+        "blob's rather than the belt's",
+    )
+    dropout_radius_px: int = param(
+        16, min=2, max=50, unit="px", help="boundary: ring that gives the blob and belt colours"
+    )
+    dropout_max_px: int = param(
+        1500, min=1, max=100000, unit="px", help="boundary: largest depth-less region looked at"
+    )
+    dropout_min_contrast: float = param(
+        5.0,
+        min=0.0,
+        max=100.0,
+        step=0.5,
+        unit="LAB",
+        help="boundary: least colour difference between blob and belt to decide by colour",
+    )
     projector_side: str = param(
         "right",
         choices=("right", "left", "none"),
@@ -577,6 +596,7 @@ PAPER_PRESET: Final[dict[str, Any]] = {
     "background.low_height_mm": 8.0,
     "background.edge_refine": False,
     "background.rim_fill": False,
+    "background.dropout_fill": False,
     "slic.depth_weight": 0.0,
     "edges.method": "sobel",
     "edges.normal_edges": False,
