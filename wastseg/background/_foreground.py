@@ -237,11 +237,12 @@ def _segment(
     hi = np.broadcast_to(hi, height.shape)
     lo = np.broadcast_to(lo, height.shape)
     cand, lab, n = _hysteresis(height, hi, lo)
-    offset = np.zeros(height.shape, np.float32)
     if p.local_refit and n > 1:
         offset = _local_offset(height, hi, lo, cand, lab, n, p)
         height = height + offset
         cand, _, _ = _hysteresis(height, hi, lo)
+    else:
+        offset = np.zeros(height.shape, np.float32)
     if p.edge_refine:
         cand = refine_steps(cand, height, p)
     mask = _fill_holes(cand, np.isfinite(height), p.max_hole_px)
@@ -349,37 +350,26 @@ def _local_offset(
     """
     s = REFIT_STRIDE
     hgt, wid = height.shape
-    offset = np.zeros(height.shape, np.float32)
-    cand_s = np.ascontiguousarray(cand[::s, ::s])
-    if not cand_s.any():
-        return offset
-    lab_s = lab[::s, ::s]
-    height_s = np.ascontiguousarray(height[::s, ::s])
-    lo_s = np.ascontiguousarray(lo[::s, ::s])
-    hi_s = np.ascontiguousarray(hi[::s, ::s])
-    hs, ws = cand_s.shape
+    not_cand_s = _strided_not(cand, s)
+    if not_cand_s.all():
+        return np.zeros(height.shape, np.float32)
     dist, dtl = cv2.distanceTransformWithLabels(
-        (~cand_s).view(np.uint8), cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_CCOMP
+        not_cand_s, cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_CCOMP
     )
-    lut = np.zeros(int(dtl.max()) + 1, np.int32)
-    lut[dtl[cand_s]] = lab_s[cand_s]
-    nearest = np.take(lut, dtl)  # blob whose zone each (strided) pixel is in
     reach = np.float32((REFIT_GAP_PX + p.refit_ring_px) / s)
-    zone = dist <= reach
-    ring = zone & (dist > np.float32(REFIT_GAP_PX / s)) & (height_s <= lo_s)  # False at NaN
-    ri = np.flatnonzero(ring)
-    if len(ri) == 0:
-        return offset
-    blob = np.take(nearest, ri)
-    rr, rc = np.divmod(ri, ws)
+    gap = np.float32(REFIT_GAP_PX / s)
+    # nearest[dtl]: the blob whose zone each (strided) pixel is in; ring: belt pixels in it
+    nearest, blob, rr, rc, sample, lo_r, hi_r = _ring_samples(
+        dist, dtl, not_cand_s, lab, height, lo, hi, s, gap, reach
+    )
+    if len(blob) == 0:
+        return np.zeros(height.shape, np.float32)
     u, v = rc * (s / _REFIT_SCALE_PX), rr * (s / _REFIT_SCALE_PX)
-    sample = -np.take(height_s, ri).astype(np.float64)
-    lo_r, hi_r = np.take(lo_s, ri), np.take(hi_s, ri)
     safe = np.maximum(np.bincount(blob, minlength=n), 1)
     cu = np.bincount(blob, u, minlength=n) / safe
     cv = np.bincount(blob, v, minlength=n) / safe
     du, dv = u - np.take(cu, blob), v - np.take(cv, blob)
-    keep = np.ones(len(ri), np.float64)
+    keep = np.ones(len(blob), np.float64)
     coef = np.zeros((n, 3))
     ok = np.zeros(n, bool)
     for _ in range(_REFIT_ROUNDS):
@@ -387,14 +377,64 @@ def _local_offset(
         c, a, b = (np.take(coef[:, i], blob) for i in range(3))
         resid = sample - (c + a * du + b * dv)
         keep = ((resid >= -lo_r) & (resid <= hi_r)).astype(np.float64)
-    # Evaluate each blob's plane over its zone: offset = c0 + a0 u + b0 v in strided pixels.
+    # Evaluate each blob's plane over its zone: offset = c0 + a0 u + b0 v in strided pixels,
+    # every strided pixel standing for its s x s block.
     a0 = np.where(ok, coef[:, 1] * (s / _REFIT_SCALE_PX), 0).astype(np.float32)
     b0 = np.where(ok, coef[:, 2] * (s / _REFIT_SCALE_PX), 0).astype(np.float32)
     c0 = np.where(ok, coef[:, 0] - coef[:, 1] * cu - coef[:, 2] * cv, 0).astype(np.float32)
-    off_s = _eval_planes(nearest, zone, c0, a0, b0, np.float32(p.refit_max_mm))
-    if hgt % s == 0 and wid % s == 0:
-        return cv2.resize(off_s, (wid, hgt), interpolation=cv2.INTER_NEAREST)
-    return np.repeat(np.repeat(off_s, s, axis=0), s, axis=1)[:hgt, :wid]
+    return _eval_planes(
+        dist, dtl, nearest, reach, c0, a0, b0, np.float32(p.refit_max_mm), s, hgt, wid
+    )
+
+
+@njit(cache=True, nogil=True)
+def _strided_not(cand, s):
+    """uint8 1 where ``cand[::s, ::s]`` is False (the distance transform's sources are 0)."""
+    hs = (cand.shape[0] + s - 1) // s
+    ws = (cand.shape[1] + s - 1) // s
+    out = np.empty((hs, ws), np.uint8)
+    for y in range(hs):
+        for x in range(ws):
+            out[y, x] = 0 if cand[y * s, x * s] else 1
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _ring_samples(dist, dtl, not_cand_s, lab, height, lo, hi, s, gap, reach):
+    """The blob of each distance-transform label (``nearest``) and, in raster order of the
+    strided ring pixels (in a zone, beyond the gap, height <= the low threshold, NaN never),
+    their blob, strided row and column, sample ``-height`` and the two thresholds."""
+    hs, ws = dist.shape
+    nearest = np.zeros(dtl.max() + 1, np.int32)
+    for y in range(hs):
+        for x in range(ws):
+            if not_cand_s[y, x] == 0:
+                nearest[dtl[y, x]] = lab[y * s, x * s]
+    m = 0
+    for y in range(hs):
+        for x in range(ws):
+            d = dist[y, x]
+            if d <= reach and d > gap and height[y * s, x * s] <= lo[y * s, x * s]:
+                m += 1
+    blob = np.empty(m, np.int64)
+    rr = np.empty(m, np.int64)
+    rc = np.empty(m, np.int64)
+    sample = np.empty(m, np.float64)
+    lo_r = np.empty(m, np.float32)
+    hi_r = np.empty(m, np.float32)
+    i = 0
+    for y in range(hs):
+        for x in range(ws):
+            d = dist[y, x]
+            if d <= reach and d > gap and height[y * s, x * s] <= lo[y * s, x * s]:
+                blob[i] = nearest[dtl[y, x]]
+                rr[i] = y
+                rc[i] = x
+                sample[i] = -np.float64(height[y * s, x * s])
+                lo_r[i] = lo[y * s, x * s]
+                hi_r[i] = hi[y * s, x * s]
+                i += 1
+    return nearest, blob, rr, rc, sample, lo_r, hi_r
 
 
 def _fit_planes(
@@ -420,22 +460,26 @@ def _fit_planes(
 
 
 @njit(cache=True, nogil=True)
-def _eval_planes(nearest, zone, c0, a0, b0, lim):
-    """``c0 + a0 x + b0 y`` of each pixel's blob (float32), clipped to +-``lim``, 0 off zone."""
-    h, w = nearest.shape
-    out = np.zeros((h, w), np.float32)
-    for y in range(h):
+def _eval_planes(dist, dtl, nearest, reach, c0, a0, b0, lim, s, hgt, wid):
+    """(hgt, wid) float32: ``c0 + a0 x + b0 y`` of the blob of each strided pixel (x, y) in a
+    zone (``dist <= reach``), clipped to +-``lim``, 0 off zone, on its s x s block (what a
+    nearest-neighbour upscale of the strided image gives)."""
+    hs, ws = dist.shape
+    out = np.zeros((hgt, wid), np.float32)
+    for y in range(hs):
         fy = np.float32(y)
-        for x in range(w):
-            if not zone[y, x]:
+        for x in range(ws):
+            if not dist[y, x] <= reach:
                 continue
-            k = nearest[y, x]
+            k = nearest[dtl[y, x]]
             v = c0[k] + a0[k] * np.float32(x) + b0[k] * fy
             if v < -lim:
                 v = -lim
             elif v > lim:
                 v = lim
-            out[y, x] = v
+            for yy in range(y * s, min(y * s + s, hgt)):
+                for xx in range(x * s, min(x * s + s, wid)):
+                    out[yy, xx] = v
     return out
 
 
@@ -493,15 +537,17 @@ def _fill_holes(mask: np.ndarray, has_height: np.ndarray, max_hole_px: int) -> n
 
 @njit(cache=True, nogil=True)
 def _hole_counts(lab, depthless, n):
-    """Pixels of each label 0..n-1 and how many of them are ``depthless`` (int64, int64)."""
+    """Pixels of each label 1..n-1 and how many of them are ``depthless`` (int64, int64;
+    entry 0 stays 0)."""
     area = np.zeros(n, np.int64)
     dl = np.zeros(n, np.int64)
     h, w = lab.shape
     for y in range(h):
         for x in range(w):
             v = lab[y, x]
-            area[v] += 1
-            dl[v] += depthless[y, x]
+            if v != 0:  # label 0 (not a hole) is most of the box; its counts are unused
+                area[v] += 1
+                dl[v] += depthless[y, x]
     return area, dl
 
 
@@ -531,12 +577,14 @@ def _label(mask: np.ndarray, min_area_px: int) -> tuple[np.ndarray, int]:
 
 @njit(cache=True, nogil=True)
 def _areas(lab, n):
-    """Pixels of each label 0..n-1 (int64)."""
+    """Pixels of each label 1..n-1 (int64; entry 0, the background, stays 0)."""
     area = np.zeros(n, np.int64)
     h, w = lab.shape
     for y in range(h):
         for x in range(w):
-            area[lab[y, x]] += 1
+            v = lab[y, x]
+            if v != 0:
+                area[v] += 1
     return area
 
 
