@@ -433,7 +433,7 @@ class Recording:
             )
         k = self._intrinsics_for(t, depth.shape)
         notes = []
-        if not depth.any():  # depth is never negative or NaN, so nonzero = valid
+        if not depth.max() > 0:  # depth is never negative or NaN (the cheapest check)
             notes.append(f"{self.path}: {d_topic} at log time {t}: depth image has no valid pixel")
         frame = Frame(rgb, depth, k, t, key=f"{self._key_prefix}#{i}")
         return frame, notes
