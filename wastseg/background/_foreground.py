@@ -245,11 +245,11 @@ def _segment(
         offset = np.zeros(height.shape, np.float32)
     if p.edge_refine:
         cand = refine_steps(cand, height, p)
-    mask = _fill_holes(cand, np.isfinite(height), p.max_hole_px)
+    mask = _fill_holes(cand, height, p.max_hole_px)
     if p.open_px > 0:
         r = p.open_px
         disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
-        mask = cv2.morphologyEx(mask.view(np.uint8), cv2.MORPH_OPEN, disc).astype(bool)
+        mask = cv2.morphologyEx(mask.view(np.uint8), cv2.MORPH_OPEN, disc).view(bool)  # 0/1
     labels, n = _label(mask, p.min_area_px)
     if p.rim_fill and n > 0:
         labels = fill_rim(labels, height, frame.depth, frame.intrinsics.fx, p)
@@ -506,13 +506,13 @@ def _plane_sums(blob, du, dv, y, wt, n):
     return m
 
 
-def _fill_holes(mask: np.ndarray, has_height: np.ndarray, max_hole_px: int) -> np.ndarray:
+def _fill_holes(mask: np.ndarray, height: np.ndarray, max_hole_px: int) -> np.ndarray:
     """Fill holes of ``mask`` (4-connected parts of its complement that do not reach the image
-    border) of at most ``max_hole_px`` pixels, at least half of which have no height."""
+    border) of at most ``max_hole_px`` pixels, at least half of which have no height (NaN)."""
     if max_hole_px <= 0 or not mask.any():
         return mask
     rows = np.flatnonzero(mask.any(axis=1))
-    cols = np.flatnonzero(mask.any(axis=0))
+    cols = np.flatnonzero(mask[rows[0] : rows[-1] + 1].any(axis=0))
     r0, r1, c0, c1 = rows[0], rows[-1] + 1, cols[0], cols[-1] + 1
     # Within the mask's bounding box padded by one pixel of background, whatever the flood
     # from the corner does not reach is enclosed by the mask.
@@ -520,12 +520,12 @@ def _fill_holes(mask: np.ndarray, has_height: np.ndarray, max_hole_px: int) -> n
     outside[1:-1, 1:-1] = mask[r0:r1, c0:c1]
     flood = np.zeros((outside.shape[0] + 2, outside.shape[1] + 2), np.uint8)
     cv2.floodFill(outside, flood, (0, 0), 1, flags=4)
-    holes = outside[1:-1, 1:-1] == 0
-    depthless = holes & ~has_height[r0:r1, c0:c1]
-    if not depthless.any():
+    hgt = height[r0:r1, c0:c1]
+    holes, any_depthless = _holes(outside, hgt)
+    if not any_depthless:
         return mask
-    n, lab = cv2.connectedComponents(holes.view(np.uint8), connectivity=4, ltype=cv2.CV_32S)
-    area, n_depthless = _hole_counts(lab, depthless, n)
+    n, lab = cv2.connectedComponents(holes, connectivity=4, ltype=cv2.CV_32S)
+    area, n_depthless = _hole_counts(lab, hgt, n)
     fill = (area <= max_hole_px) & (2 * n_depthless >= area)
     fill[0] = False
     if not fill.any():
@@ -536,8 +536,24 @@ def _fill_holes(mask: np.ndarray, has_height: np.ndarray, max_hole_px: int) -> n
 
 
 @njit(cache=True, nogil=True)
-def _hole_counts(lab, depthless, n):
-    """Pixels of each label 1..n-1 and how many of them are ``depthless`` (int64, int64;
+def _holes(outside, height):
+    """uint8 1 where the flood left ``outside`` (1-px frame excluded) at 0, and whether one of
+    those pixels has no height."""
+    h, w = height.shape
+    holes = np.zeros((h, w), np.uint8)
+    depthless = False
+    for y in range(h):
+        for x in range(w):
+            if outside[y + 1, x + 1] == 0:
+                holes[y, x] = 1
+                if not np.isfinite(height[y, x]):
+                    depthless = True
+    return holes, depthless
+
+
+@njit(cache=True, nogil=True)
+def _hole_counts(lab, height, n):
+    """Pixels of each label 1..n-1 and how many of them have no height (NaN) (int64, int64;
     entry 0 stays 0)."""
     area = np.zeros(n, np.int64)
     dl = np.zeros(n, np.int64)
@@ -547,7 +563,7 @@ def _hole_counts(lab, depthless, n):
             v = lab[y, x]
             if v != 0:  # label 0 (not a hole) is most of the box; its counts are unused
                 area[v] += 1
-                dl[v] += depthless[y, x]
+                dl[v] += not np.isfinite(height[y, x])
     return area, dl
 
 
