@@ -11,6 +11,9 @@ from typing import Final
 import cv2
 import numpy as np
 import simplejpeg
+from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
+from google.protobuf.descriptor import FieldDescriptor
 
 from wastseg.types import MM_PER_M
 
@@ -118,8 +121,11 @@ _TO_RGB: Final = {
 }
 
 
-def decode_color_raw(data, width: int, height: int, step: int, encoding: str) -> np.ndarray:  # noqa: ANN001
-    """Raw colour payload -> (H, W, 3) uint8 RGB."""
+def decode_color_raw(  # noqa: ANN001
+    data, width: int, height: int, step: int, encoding: str, *, copy: bool = False
+) -> np.ndarray:
+    """Raw colour payload -> (H, W, 3) uint8 RGB (``copy``: never a view of ``data``, for a
+    ``data`` that is a view of a larger buffer)."""
     ch = COLOR_RAW.get(encoding)
     if ch is None:
         raise ValueError(
@@ -127,7 +133,7 @@ def decode_color_raw(data, width: int, height: int, step: int, encoding: str) ->
         )
     px = _rows(data, width, height, step, ch, "u1").reshape(height, width, ch)
     if encoding == "rgb8":
-        return px
+        return px.copy() if copy else px
     return cv2.cvtColor(px, _TO_RGB[encoding])
 
 
@@ -179,3 +185,129 @@ def decode_labels(data, width: int, height: int, step: int, encoding: str) -> np
     if encoding not in ("16UC1", "mono16"):
         raise ValueError(f"label image encoding {encoding!r} is not 16UC1")
     return _rows(data, width, height, step, 2, "<u2").astype(np.uint16)
+
+
+# ---------------------------------------------------------------------------------------------
+# Foxglove image messages read in place. The protobuf runtime copies a message's ``data`` twice
+# (payload -> message -> bytes; ~0.1 ms a 640x480 depth image, with the GIL held); these read
+# the wire format and return a view of the payload instead. Anything they do not handle
+# exactly as the runtime would (groups, a field with an unexpected wire type, bad UTF-8,
+# truncation) returns None: the caller then uses the protobuf runtime, errors and all.
+# ---------------------------------------------------------------------------------------------
+_WIRE: Final = {
+    FieldDescriptor.TYPE_FIXED32: 5,
+    FieldDescriptor.TYPE_UINT32: 0,
+    FieldDescriptor.TYPE_STRING: 2,
+    FieldDescriptor.TYPE_BYTES: 2,
+    FieldDescriptor.TYPE_MESSAGE: 2,
+}
+
+
+def _layout(cls: type) -> dict[str, tuple[int, int]]:
+    """Field name -> (number, wire type) from the generated class's descriptor."""
+    return {f.name: (f.number, _WIRE[f.type]) for f in cls.DESCRIPTOR.fields}
+
+
+_RAW_FIELDS: Final = _layout(RawImage)
+_COMPRESSED_FIELDS: Final = _layout(CompressedImage)
+
+
+def _varint(buf: memoryview, pos: int) -> tuple[int, int]:
+    """(value, next position); IndexError or ValueError when malformed."""
+    b = buf[pos]
+    if b < 0x80:
+        return b, pos + 1
+    value, shift = b & 0x7F, 7
+    while True:
+        pos += 1
+        b = buf[pos]
+        value |= (b & 0x7F) << shift
+        if b < 0x80:
+            return value, pos + 1
+        shift += 7
+        if shift >= 70:
+            raise ValueError("varint longer than 10 bytes")
+
+
+def _wire_fields(buf: memoryview) -> dict[int, tuple[int, int | memoryview]]:
+    """Field number -> (wire type, value) of one message, the last occurrence winning (as
+    protobuf does for singular fields); LEN values are views. IndexError or ValueError when the
+    message is malformed or uses groups."""
+    out: dict[int, tuple[int, int | memoryview]] = {}
+    pos, n = 0, len(buf)
+    while pos < n:
+        tag, pos = _varint(buf, pos)
+        number, wire = tag >> 3, tag & 7
+        if number == 0:
+            raise ValueError("field number 0")
+        if wire == 0:
+            value, pos = _varint(buf, pos)
+        elif wire == 5:
+            if pos + 4 > n:
+                raise ValueError("truncated fixed32")
+            value = int.from_bytes(buf[pos : pos + 4], "little")
+            pos += 4
+        elif wire == 1:
+            if pos + 8 > n:
+                raise ValueError("truncated fixed64")
+            value = 0
+            pos += 8
+        elif wire == 2:
+            length, pos = _varint(buf, pos)
+            if pos + length > n:
+                raise ValueError("truncated length-delimited field")
+            value = buf[pos : pos + length]
+            pos += length
+        else:
+            raise ValueError(f"wire type {wire}")
+        out[number] = (wire, value)
+    return out
+
+
+def _pick(fields: dict, layout: dict[str, tuple[int, int]], name: str, default):  # noqa: ANN001, ANN202
+    number, wire = layout[name]
+    got_wire, value = fields.get(number, (wire, default))
+    if got_wire != wire:
+        raise ValueError(f"{name} has wire type {got_wire}")
+    return value
+
+
+def _text(view) -> str:  # noqa: ANN001
+    return bytes(view).decode("utf-8")  # strict, as protobuf is for proto3 strings
+
+
+def _common(fields: dict, layout: dict[str, tuple[int, int]]) -> None:
+    """Check the fields wastseg does not use as the protobuf runtime would."""
+    _text(_pick(fields, layout, "frame_id", b""))
+    stamp = _pick(fields, layout, "timestamp", None)
+    if stamp is not None:
+        _wire_fields(stamp)
+
+
+def raw_image_view(payload: memoryview) -> tuple[int, int, str, int, memoryview] | None:
+    """(width, height, encoding, step, data view) of a foxglove.RawImage payload, or None (see
+    above)."""
+    try:
+        f = _wire_fields(payload)
+        _common(f, _RAW_FIELDS)
+        data = _pick(f, _RAW_FIELDS, "data", payload[:0])
+        return (
+            _pick(f, _RAW_FIELDS, "width", 0) & 0xFFFFFFFF,
+            _pick(f, _RAW_FIELDS, "height", 0) & 0xFFFFFFFF,
+            _text(_pick(f, _RAW_FIELDS, "encoding", b"")),
+            _pick(f, _RAW_FIELDS, "step", 0) & 0xFFFFFFFF,
+            data,
+        )
+    except (IndexError, ValueError):
+        return None
+
+
+def compressed_image_view(payload: memoryview) -> tuple[str, memoryview] | None:
+    """(format, data view) of a foxglove.CompressedImage payload, or None (see above)."""
+    try:
+        f = _wire_fields(payload)
+        _common(f, _COMPRESSED_FIELDS)
+        data = _pick(f, _COMPRESSED_FIELDS, "data", payload[:0])
+        return _text(_pick(f, _COMPRESSED_FIELDS, "format", b"")), data
+    except (IndexError, ValueError):
+        return None

@@ -30,10 +30,12 @@ import numpy as np
 from wastseg.errors import RecordingError, RecordingWarning
 from wastseg.io import _messages as M
 from wastseg.io._codec import (
+    compressed_image_view,
     decode_color_compressed,
     decode_color_raw,
     decode_depth,
     decode_labels,
+    raw_image_view,
 )
 from wastseg.io._info import RecordingInfo, TopicInfo
 from wastseg.io._mcap_index import ChannelMessages, ChunkCache, ChunkError, McapIndex, build_index
@@ -107,6 +109,7 @@ class Recording:
             self._cache = ChunkCache(self._index, fd)
             self._warn(*self._index.warnings)
             self._decoders: dict[int, M.Decoder] = {}
+            self._viewers: dict[int, Any] = {}
             self._open(color_topic, depth_topic, calibration_topic, gt_labels_topic, gt_meta_topic)
         except BaseException:
             self.close()
@@ -167,8 +170,20 @@ class Recording:
             dec = self._decoders[cid] = M.make_decoder(ch, self._index.schemas.get(ch.schema_id))
         return dec
 
-    def _decode(self, cid: int, j: int) -> Any:
-        """Decode message ``j`` of channel ``cid``; RecordingError names file, topic, time."""
+    def _in_place(self, cid: int) -> Any:
+        """For a Foxglove image channel, the function turning a payload into its ``*Msg`` with
+        ``data`` a view of the payload (None when it cannot); else None."""
+        if cid not in self._viewers:
+            ch = self._index.channels[cid]
+            name = self._schema_name(cid) if ch.message_encoding == "protobuf" else ""
+            self._viewers[cid] = _VIEWERS.get(name)
+        return self._viewers[cid]
+
+    def _decode(self, cid: int, j: int, in_place: bool = False) -> Any:
+        """Decode message ``j`` of channel ``cid``; RecordingError names file, topic, time.
+
+        ``in_place``: a Foxglove image's ``data`` may be a read-only view of the chunk (valid as
+        long as the chunk's bytes are referenced: convert or copy it, do not keep it)."""
         m = self._msgs(cid)
         topic, t = self._index.channels[cid].topic, int(m.log_time[j])
         try:
@@ -178,6 +193,10 @@ class Recording:
                 f"{self.path}: {topic} at log time {t}: chunk at offset {exc.offset} {exc.problem}",
                 exc,
             ) from None
+        if in_place and (viewer := self._in_place(cid)) is not None:
+            msg = viewer(payload)
+            if msg is not None:
+                return msg
         try:
             return self._decoder(cid)(payload)
         except Exception as exc:  # noqa: BLE001 - protobuf/CDR raise many kinds
@@ -408,8 +427,8 @@ class Recording:
         return frame
 
     def _load(self, i: int) -> tuple[Frame, list[str]]:
-        d = self._decode(self._depth, int(self._d_idx[i]))
-        c = self._decode(self._color, int(self._c_idx[i]))
+        d = self._decode(self._depth, int(self._d_idx[i]), in_place=True)
+        c = self._decode(self._color, int(self._c_idx[i]), in_place=True)
         t = int(self.timestamps_ns[i])
         d_topic = self._index.channels[self._depth].topic
         c_topic = self._index.channels[self._color].topic
@@ -421,7 +440,8 @@ class Recording:
             if isinstance(c, M.CompressedImageMsg):
                 rgb = decode_color_compressed(c.data, c.format)
             else:
-                rgb = decode_color_raw(c.data, c.width, c.height, c.step, c.encoding)
+                in_place = isinstance(c.data, memoryview)
+                rgb = decode_color_raw(c.data, c.width, c.height, c.step, c.encoding, copy=in_place)
         except ValueError as exc:
             ct = int(self._msgs(self._color).log_time[self._c_idx[i]])
             raise RecordingError(f"{self.path}: {c_topic} at log time {ct}: {exc}") from None
@@ -738,6 +758,24 @@ class Recording:
     def __repr__(self) -> str:
         state = "closed" if self._fd is None else f"{len(self)} frames"
         return f"<Recording {str(self.path)!r} ({state})>"
+
+
+def _raw_in_place(payload: memoryview) -> M.RawImageMsg | None:
+    v = raw_image_view(payload)
+    # data: a memoryview where RawImageMsg says bytes (both are buffers to every decoder)
+    return None if v is None else M.RawImageMsg(v[0], v[1], v[2], v[3], False, v[4])  # type: ignore[arg-type]
+
+
+def _compressed_in_place(payload: memoryview) -> M.CompressedImageMsg | None:
+    v = compressed_image_view(payload)
+    return None if v is None else M.CompressedImageMsg(v[0], v[1])  # type: ignore[arg-type]
+
+
+#: Schema name -> in-place reader of its payloads (Foxglove protobuf images).
+_VIEWERS: Final = {
+    "foxglove.RawImage": _raw_in_place,
+    "foxglove.CompressedImage": _compressed_in_place,
+}
 
 
 class _FrameError(RecordingError):
