@@ -81,7 +81,7 @@ def refine_steps(cand: np.ndarray, height: np.ndarray, p: BackgroundParams) -> n
         return cand
     r0, r1, c0, c1 = box
     c = np.ascontiguousarray(cand[r0:r1, c0:c1])
-    h = np.ascontiguousarray(height[r0:r1, c0:c1], dtype=np.float32)
+    h = height[r0:r1, c0:c1].astype(np.float32, copy=False)  # OpenCV takes row-strided crops
     c8 = c.view(np.uint8)
     b = 2 * p.edge_band_px + 1
     inner = cv2.erode(c8, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (b, b)))
@@ -91,8 +91,7 @@ def refine_steps(cand: np.ndarray, height: np.ndarray, p: BackgroundParams) -> n
     pts = pts.reshape(-1, 2)
     rr, cc = pts[:, 1], pts[:, 0]
     smooth = cv2.GaussianBlur(c8 * np.uint8(255), (0, 0), _NORMAL_SIGMA_PX)
-    gx = cv2.Sobel(smooth, cv2.CV_16S, 1, 0, ksize=3)[rr, cc].astype(np.float32)
-    gy = cv2.Sobel(smooth, cv2.CV_16S, 0, 1, ksize=3)[rr, cc].astype(np.float32)
+    gx, gy = _sobel_at(smooth, rr, cc)
     norm = np.hypot(gx, gy)
     has_dir = norm > _MIN_NORMAL
     norm = np.maximum(norm, np.float32(_MIN_NORMAL))
@@ -118,6 +117,29 @@ def refine_steps(cand: np.ndarray, height: np.ndarray, p: BackgroundParams) -> n
     out = cand.copy()
     out[rr[drop] + r0, cc[drop] + c0] = False
     return out
+
+
+@njit(cache=True, nogil=True)
+def _sobel_at(img, rr, cc):
+    """3x3 Sobel x and y derivatives of uint8 ``img`` at the pixels (rr, cc), float32: what
+    ``cv2.Sobel(img, CV_16S, ...)[rr, cc]`` gives (default border: reflect-101), without
+    filtering the whole image."""
+    h, w = img.shape
+    m = rr.shape[0]
+    gx = np.empty(m, np.float32)
+    gy = np.empty(m, np.float32)
+    for i in range(m):
+        y, x = rr[i], cc[i]
+        ya = y - 1 if y > 0 else min(1, h - 1)
+        yb = y + 1 if y < h - 1 else max(h - 2, 0)
+        xa = x - 1 if x > 0 else min(1, w - 1)
+        xb = x + 1 if x < w - 1 else max(w - 2, 0)
+        a00, a01, a02 = np.int32(img[ya, xa]), np.int32(img[ya, x]), np.int32(img[ya, xb])
+        a10, a12 = np.int32(img[y, xa]), np.int32(img[y, xb])
+        a20, a21, a22 = np.int32(img[yb, xa]), np.int32(img[yb, x]), np.int32(img[yb, xb])
+        gx[i] = np.float32((a02 + 2 * a12 + a22) - (a00 + 2 * a10 + a20))
+        gy[i] = np.float32((a20 + 2 * a21 + a22) - (a00 + 2 * a01 + a02))
+    return gx, gy
 
 
 def fill_rim(
@@ -155,34 +177,20 @@ def fill_rim(
         return labels
     r0, r1, c0, c1 = box
     lab = labels[r0:r1, c0:c1]
-    valid = np.isfinite(height[r0:r1, c0:c1])
+    hgt = height[r0:r1, c0:c1]
     z = depth[r0:r1, c0:c1]
     flip = p.projector_side == "left"  # mirror so the projector is always on the right
     if flip:  # OpenCV takes row-strided crops, not mirrored ones
-        lab, valid, z = (np.ascontiguousarray(a[:, ::-1]) for a in (lab, valid, z))
-    blob = lab > 0
-    obj = blob & valid
-    belt = valid & ~blob
+        lab, hgt, z = (np.ascontiguousarray(a[:, ::-1]) for a in (lab, hgt, z))
+    obj, belt, valid, open_px = _rim_masks(lab, hgt, z)
     r = p.rim_px
     disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
-    todo = cv2.dilate(obj.view(np.uint8), disc).view(bool) & (z <= 0) & ~blob
-    pts = cv2.findNonZero(todo.view(np.uint8))
-    if pts is None:
+    ys, xs = _rim_points(cv2.dilate(obj.view(np.uint8), disc), open_px)
+    if len(ys) == 0:
         return labels
-    pts = pts.reshape(-1, 2)
-    xs, ys = pts[:, 0], pts[:, 1]
-    # Vote of the valid neighbours.
-    k = (RIM_VOTE_PX, RIM_VOTE_PX)
-    n_obj = _box_sum(obj, k)[ys, xs]
-    n_belt = _box_sum(belt, k)[ys, xs]
-    # The only blob near enough (no merges): the largest and the smallest label in the window.
-    kind = np.uint16 if n < 0xFFFF else np.float32  # float32: exact below 2**24 blobs
-    labk = lab.astype(kind)
-    rev = kind(n + 1) - labk
-    rev = cv2.bitwise_and(rev, rev, mask=blob.view(np.uint8))
-    win = np.ones((2 * (r + 2) + 1,) * 2, np.uint8)
-    hi = cv2.dilate(labk, win)[ys, xs].astype(np.int32)
-    lo = (n + 1) - cv2.dilate(rev, win)[ys, xs].astype(np.int32)
+    # Vote of the valid neighbours, and the only blob near enough (no merges): the largest
+    # and the smallest label within r + 2 px.
+    n_obj, n_belt, hi, lo = _rim_votes(ys, xs, obj, belt, lab, RIM_VOTE_PX // 2, r + 2, n)
     allowed = (hi > 0) & (hi == lo)
     if p.projector_side != "none" and p.baseline_m > 0:
         allowed &= ~_in_shadow(ys, xs, obj, belt, valid, z, fx * p.baseline_m)
@@ -210,6 +218,77 @@ def fill_rim(
     out = labels.copy()
     out[r0:r1, c0:c1] = comp
     return out
+
+
+@njit(cache=True, nogil=True)
+def _rim_masks(lab, height, z):
+    """Bool images: object (blob with a height), belt (height, no blob), valid (a height),
+    and uint8 1 at the pixels a rim fill may take (depth <= 0, no blob)."""
+    h, w = lab.shape
+    obj = np.empty((h, w), np.bool_)
+    belt = np.empty((h, w), np.bool_)
+    valid = np.empty((h, w), np.bool_)
+    open_px = np.empty((h, w), np.uint8)
+    for y in range(h):
+        for x in range(w):
+            b = lab[y, x] > 0
+            v = np.isfinite(height[y, x])
+            obj[y, x] = b and v
+            belt[y, x] = v and not b
+            valid[y, x] = v
+            open_px[y, x] = 1 if (z[y, x] <= 0 and not b) else 0
+    return obj, belt, valid, open_px
+
+
+@njit(cache=True, nogil=True)
+def _rim_points(near_obj, open_px):
+    """(ys, xs) int32 of the pixels set in both uint8 images, in raster order."""
+    h, w = open_px.shape
+    m = 0
+    for y in range(h):
+        for x in range(w):
+            if near_obj[y, x] != 0 and open_px[y, x] != 0:
+                m += 1
+    ys = np.empty(m, np.int32)
+    xs = np.empty(m, np.int32)
+    i = 0
+    for y in range(h):
+        for x in range(w):
+            if near_obj[y, x] != 0 and open_px[y, x] != 0:
+                ys[i] = y
+                xs[i] = x
+                i += 1
+    return ys, xs
+
+
+@njit(cache=True, nogil=True)
+def _rim_votes(ys, xs, obj, belt, lab, rv, rl, n):
+    """Per pixel (ys, xs): object and belt pixels in its (2 rv + 1)^2 window, and the largest
+    label and smallest blob label (n + 1 if none) in its (2 rl + 1)^2 window; windows clipped
+    to the image (what box filters and dilations with an ignored border give)."""
+    h, w = lab.shape
+    m = ys.shape[0]
+    n_obj = np.zeros(m, np.int64)
+    n_belt = np.zeros(m, np.int64)
+    hi = np.zeros(m, np.int32)
+    lo = np.full(m, n + 1, np.int32)
+    for i in range(m):
+        y, x = ys[i], xs[i]
+        for yy in range(max(y - rv, 0), min(y + rv + 1, h)):
+            for xx in range(max(x - rv, 0), min(x + rv + 1, w)):
+                n_obj[i] += obj[yy, xx]
+                n_belt[i] += belt[yy, xx]
+        a, b = 0, n + 1
+        for yy in range(max(y - rl, 0), min(y + rl + 1, h)):
+            for xx in range(max(x - rl, 0), min(x + rl + 1, w)):
+                v = lab[yy, xx]
+                if v > a:
+                    a = v
+                if 0 < v < b:
+                    b = v
+        hi[i] = a
+        lo[i] = b
+    return n_obj, n_belt, hi, lo
 
 
 def _in_shadow(

@@ -1,0 +1,114 @@
+"""The compiled kernels that replaced OpenCV/scipy/numpy calls give those calls' answers exactly."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+import scipy.sparse as sparse
+
+from wastseg.background._boundary import _rim_votes, _sobel_at
+from wastseg.background._foreground import _hysteresis, _label
+from wastseg.superpixels import LAB8_TO_LAB, _feature_crop, _symmetric_csr
+
+
+@pytest.mark.parametrize("shape", [(2, 2), (3, 7), (9, 5), (31, 40)])
+def test_sobel_at_matches_cv2_everywhere_including_the_border(shape) -> None:
+    img = np.random.default_rng(sum(shape)).integers(0, 256, shape, dtype=np.uint8)
+    rr, cc = (a.ravel().astype(np.int32) for a in np.indices(shape))
+    gx, gy = _sobel_at(img, rr, cc)
+    np.testing.assert_array_equal(gx, cv2.Sobel(img, cv2.CV_16S, 1, 0, ksize=3)[rr, cc])
+    np.testing.assert_array_equal(gy, cv2.Sobel(img, cv2.CV_16S, 0, 1, ksize=3)[rr, cc])
+
+
+def test_rim_votes_match_box_filters_and_dilations() -> None:
+    rng = np.random.default_rng(3)
+    lab = rng.integers(0, 4, (23, 29)).astype(np.int32) * (rng.random((23, 29)) < 0.4)
+    obj = lab > 0
+    belt = ~obj & (rng.random(lab.shape) < 0.5)
+    ys, xs = (a.ravel().astype(np.int32) for a in np.indices(lab.shape))
+    n_obj, n_belt, hi, lo = _rim_votes(ys, xs, obj, belt, lab, 2, 3, 3)
+
+    def box(m):
+        k = cv2.boxFilter(
+            m.view(np.uint8), cv2.CV_32F, (5, 5), normalize=False, borderType=cv2.BORDER_CONSTANT
+        )
+        return k[ys, xs]
+
+    np.testing.assert_array_equal(n_obj, box(obj))
+    np.testing.assert_array_equal(n_belt, box(belt))
+    win = np.ones((7, 7), np.uint8)
+    np.testing.assert_array_equal(hi, cv2.dilate(lab.astype(np.uint16), win)[ys, xs])
+    rev = np.where(obj, 4 - lab, 0).astype(np.uint16)
+    np.testing.assert_array_equal(lo, 4 - cv2.dilate(rev, win)[ys, xs].astype(np.int32))
+
+
+def test_label_drops_small_components_and_numbers_in_raster_order() -> None:
+    m = np.zeros((10, 12), bool)
+    m[0, 9:12] = True  # 3 px: dropped
+    m[2:4, 0:5] = True  # 10 px
+    m[6:10, 6:11] = True  # 20 px
+    lab, n = _label(m, 5)
+    assert n == 2
+    assert lab[2, 0] == 1 and lab[6, 6] == 2 and lab[0, 10] == 0
+    assert (lab > 0).sum() == 30
+
+
+def test_hysteresis_numbers_blobs_by_their_first_strong_pixel() -> None:
+    height = np.zeros((5, 8), np.float32)
+    height[0, 5:8] = 5.0  # weak only: not a blob
+    height[2, 0:3] = [5.0, 5.0, 20.0]  # strong at (2, 2): blob 1
+    height[3, 3] = 5.0  # weak, 8-connected to it
+    height[4, 6] = 20.0  # strong: blob 2
+    height[1, 7] = np.nan
+    hi = np.full(height.shape, 10.0, np.float32)
+    lo = np.full(height.shape, 4.0, np.float32)
+    cand, lab, n = _hysteresis(height, hi, lo)
+    assert n == 3
+    assert cand.sum() == 5 and not cand[0].any()
+    assert lab[2, 0] == lab[3, 3] == 1 and lab[4, 6] == 2
+
+
+def test_symmetric_csr_is_scipys_canonical_csr() -> None:
+    rng = np.random.default_rng(5)
+    n = 40
+    a = rng.integers(1, n + 1, 200)
+    b = rng.integers(1, n + 1, 200)
+    keep = a < b
+    codes = np.unique(a[keep] * (n + 1) + b[keep])
+    i, j = codes // (n + 1) - 1, codes % (n + 1) - 1
+    ref = sparse.csr_matrix(
+        (np.ones(2 * len(i), bool), (np.concatenate([i, j]), np.concatenate([j, i]))),
+        shape=(n, n),
+    )
+    indptr, indices = _symmetric_csr(codes, n)
+    np.testing.assert_array_equal(indptr, ref.indptr)
+    np.testing.assert_array_equal(indices, ref.indices)
+
+
+@pytest.mark.parametrize("sigma", [0.0, 1.0])
+def test_feature_crop_matches_the_opencv_expressions(sigma) -> None:
+    rng = np.random.default_rng(7)
+    rgb = rng.integers(0, 256, (30, 40, 3), dtype=np.uint8)
+    depth = rng.uniform(1.0, 1.3, (30, 40)).astype(np.float32)
+    depth[rng.random(depth.shape) < 0.2] = 0
+    depth[5:15, 5:15] = 0  # a hole the depth kernel cannot reach at sigma 0.8
+    mask = np.zeros(depth.shape, bool)
+    mask[2:28, 3:37] = True
+    lab, dmm = _feature_crop(rgb, depth, mask, sigma)
+    # the reference: the OpenCV/numpy expressions the kernels replaced
+    mu8 = mask.view(np.uint8)
+    src = cv2.GaussianBlur(rgb, (0, 0), sigma) if sigma > 0 else rgb
+    ref_lab = cv2.transform(cv2.cvtColor(src, cv2.COLOR_RGB2LAB).astype(np.float32), LAB8_TO_LAB)
+    vu8 = cv2.bitwise_and((depth > 0).view(np.uint8), mu8)
+    vf = vu8.astype(np.float32)
+    ref_dmm = cv2.multiply(depth, vf, scale=1000.0)
+    s = sigma if sigma > 0 else 0.8
+    dnum, dden = cv2.GaussianBlur(ref_dmm, (0, 0), s), cv2.GaussianBlur(vf, (0, 0), s)
+    filled = cv2.divide(dnum, np.maximum(dden, np.float32(1e-3)))
+    if sigma <= 0:
+        np.copyto(filled, ref_dmm, where=vu8.view(bool))
+    holes = mask & ~(dden > 1e-3)
+    filled[holes] = np.median(ref_dmm[vu8.view(bool)])
+    np.testing.assert_array_equal(lab, cv2.bitwise_and(ref_lab, ref_lab, mask=mu8))
+    np.testing.assert_array_equal(dmm, cv2.bitwise_and(filled, filled, mask=mu8))
