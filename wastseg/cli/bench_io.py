@@ -7,8 +7,8 @@ compress as real ones do). Reports medians over ``--repeats`` runs of:
 - open: ``open_recording`` vs ``mcap``'s ``make_reader(...).get_summary()``;
 - random access: ``rec[i]`` at random indices (cold cache: a fresh recording per repeat) vs
   ``iter_messages(topics, start_time=t, end_time=t + 1)`` of the same frame's messages;
-- sequential: ``rec.frames()`` over the whole file vs ``iter_messages(topics)`` (bare: no image
-  decoding), in frames per second.
+- sequential: ``rec.frames()`` over the whole file, every frame's colour and depth decoded and
+  touched, vs ``iter_messages(topics)`` (bare: no image decoding), in frames per second.
 """
 
 from __future__ import annotations
@@ -169,9 +169,11 @@ def bench(path: Path, repeats: int, n_random: int, seed: int) -> str:
         return statistics.median(out)
 
     def seq_ours() -> None:
+        # Every frame fully usable: colour and depth are decoded eagerly by frames(); touching
+        # both here keeps the figure honest should decoding ever become lazy.
         with open_recording(path) as r:
-            for _ in r.frames():
-                pass
+            for f in r.frames():
+                f.rgb.shape, f.depth.shape  # noqa: B018
 
     def seq_bare() -> None:
         with open(path, "rb") as f:
