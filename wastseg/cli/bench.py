@@ -1,7 +1,8 @@
 """``wastseg bench REC.mcap``: per-stage median milliseconds of the pipeline, total, frames/s.
 
-Frames are decoded before timing starts; every frame runs ``--repeats`` times with a cold
-cache (each run recomputes every stage), and each stage's figure is the median over all runs.
+Frames are decoded before timing starts and each runs once untimed (warm-up: imports, compiled
+kernels); then every frame runs ``--repeats`` times with a cold stage cache (each run recomputes
+every stage), and each stage's figure is the median over all runs.
 A second table times a relabel-weight change with a warm stage cache, the live-tuning case.
 """
 
@@ -67,7 +68,8 @@ def run(args: argparse.Namespace) -> int:
         raise WastsegError(f"{args.recording}: no {args.kind} scene frames to time")
     p = bg.params
     per_stage: dict[str, list[float]] = {s: [] for s in (*STAGE_NAMES, "total")}
-    run_pipeline(frames[0], bg.model, p)  # warm-up: imports, JIT, allocator
+    for f in frames:  # warm-up, untimed: imports, loading compiled kernels (some run only
+        run_pipeline(f, bg.model, p)  # on some frames), the allocator
     for _ in range(args.repeats):
         for f in frames:
             t = run_pipeline(f, bg.model, p).timings_ms
