@@ -69,7 +69,9 @@ def test_an_edge_that_cannot_split_is_rejected_after_expanding() -> None:
     sp = _blob()
     e = np.zeros((H, W), bool)
     e[28:32, 20:24] = True  # a blemish in the middle of the left box
-    amb = ambiguous_regions(sp, e, AmbiguousParams(shrink=False))
+    # 5: at the default 4 the fourth expansion leaves two 4-superpixel parts of this tiny box,
+    # a split the score rejects (0.09 < 0.4); this test is about the no-split path
+    amb = ambiguous_regions(sp, e, AmbiguousParams(shrink=False, min_part_superpixels=5))
     (r,) = amb.regions
     assert not r.split and not r.accepted and r.score == 0.0
     assert r.expansions == 4 and len(r.superpixels) > len(r.initial)

@@ -354,7 +354,7 @@ class AmbiguousParams(StageParams):
     STAGE = "ambiguous"
     max_expansions: int = param(4, min=0, max=10, help="x runs 0..this (paper: 4)")
     min_part_superpixels: int = param(
-        5, min=1, max=50, help="an effective part has at least this many superpixels (paper: 7)"
+        4, min=1, max=50, help="an effective part has at least this many superpixels (paper: 7)"
     )
     score_threshold: float = param(
         0.4, min=0.0, max=1.0, step=0.01, help="accept a region when its score >= C (paper: 0.4)"
@@ -381,7 +381,9 @@ class RelabelParams(StageParams):
 
     STAGE = "relabel"
     w_lab: float = param(4.0, min=0.0, max=10.0, step=0.1, help="weight of the LAB distance")
-    w_depth: float = param(3.0, min=0.0, max=10.0, step=0.1, help="weight of the depth distance")
+    w_depth: float = param(
+        6.0, min=0.0, max=10.0, step=0.1, help="weight of the depth distance (paper: 3)"
+    )
     w_xy: float = param(3.0, min=0.0, max=10.0, step=0.1, help="weight of the image distance")
     lab_scale: float = param(10.0, min=0.1, max=100.0, step=0.1, help="LAB units per unit distance")
     depth_scale_mm: float = param(
@@ -604,6 +606,7 @@ PAPER_PRESET: Final[dict[str, Any]] = {
     "ambiguous.min_part_superpixels": 7,
     "ambiguous.shrink": False,
     "ambiguous.rim_close": False,
+    "relabel.w_depth": 3.0,
     "relabel.new_body_px": 0,
     "refine.split_necks": False,
 }
