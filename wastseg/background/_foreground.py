@@ -30,6 +30,7 @@ import numpy as np
 from numba import njit
 
 from wastseg.background._boundary import fill_rim, refine_steps
+from wastseg.background._dropouts import fill_dropouts
 from wastseg.background._gmm import GmmModel
 from wastseg.background._plane import PlaneModel, fit_plane
 from wastseg.errors import BackgroundError
@@ -253,6 +254,15 @@ def _segment(
     labels, n = _label(mask, p.min_area_px)
     if p.rim_fill and n > 0:
         labels = fill_rim(labels, height, frame.depth, frame.intrinsics.fx, p)
+    if p.dropout_fill and n > 0:
+        labels = fill_dropouts(
+            labels,
+            np.isfinite(height),
+            frame.rgb,
+            p.dropout_radius_px,
+            p.dropout_max_px,
+            p.dropout_min_contrast,
+        )
     return Foreground(labels > 0, height.astype(np.float32, copy=False), labels, n, offset)
 
 
