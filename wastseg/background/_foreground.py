@@ -17,7 +17,9 @@ NaN where it is unknown, and a high and a low threshold per pixel. From there:
    than ``p.min_area_px`` are dropped; the rest are numbered 1..N in raster order;
 6. rim fill (``p.rim_fill``): depth-less pixels within ``p.rim_px`` of a blob join it by the
    vote of their valid neighbours, unless the projector-shadow geometry puts them on the belt
-   (:func:`fill_rim`); no blob is merged, the numbering stays in raster order.
+   (:func:`fill_rim`); no blob is merged, the numbering stays in raster order;
+7. dropout fill (``p.dropout_fill``): a depth-less region on one blob's edge joins the blob
+   where its colour is nearer the blob's than the belt's (:func:`fill_dropouts`).
 """
 
 from __future__ import annotations
