@@ -616,3 +616,23 @@ def test_foreground_on_synthetic_belt_recordings() -> None:
         iou = (fg.mask & obj).sum() / (fg.mask | obj).sum()
         iou_valid = (fg.mask & obj & valid).sum() / ((fg.mask | obj) & valid).sum()
         assert iou > 0.85 and iou_valid > 0.9, (kind, i, iou, iou_valid)
+
+
+def test_an_object_over_a_line_the_belt_model_never_saw_stays_one_blob() -> None:
+    """A rail's shadow line has no depth in every belt frame, so no model; an object lying
+    across it is measured there and must not be cut in two along it, while a belt gap between
+    two objects on that line stays a gap."""
+    frames = belt_frames(20)
+    for f in frames:
+        object.__setattr__(f, "depth", np.where(np.arange(W) == 40, 0.0, f.depth))
+    model = fit_gmm(frames, BackgroundParams())
+    depth = noisy(np.full((H, W), BELT_M))
+    brick = box_mask(slice(10, 25), slice(20, 60))
+    depth[brick] -= 0.050
+    two = box_mask(slice(35, 50), slice(25, 40)) | box_mask(slice(35, 50), slice(41, 55))
+    depth[two] -= 0.050  # column 40 between them reads the belt
+    fg = foreground(frame(depth), model, BackgroundParams())
+    assert np.isnan(fg.height_mm[:, 40]).all()  # the model has nothing there
+    inside = box_mask(slice(11, 24), slice(21, 59))  # the opening may round the corners
+    assert len(np.unique(fg.local_masks[inside])) == 1 and fg.mask[inside].all()
+    assert fg.n_local == 3 and not fg.mask[35:50, 40].any()

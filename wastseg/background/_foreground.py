@@ -249,6 +249,7 @@ def _segment(
     if p.edge_refine:
         cand = refine_steps(cand, height, p)
     mask = _fill_holes(cand, height, p.max_hole_px)
+    mask = _bridge_unmodelled(mask, height, frame.depth)
     if p.open_px > 0:
         r = p.open_px
         disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
@@ -516,6 +517,40 @@ def _plane_sums(blob, du, dv, y, wt, n):
         m[j, 7] += wy * du[i]
         m[j, 8] += wy * dv[i]
     return m
+
+
+#: Largest depth difference (mm) between a bridged unmodelled pixel and the mask pixels beside it.
+BRIDGE_MM: Final = 10.0
+
+
+def _bridge_unmodelled(mask: np.ndarray, height: np.ndarray, depth: np.ndarray) -> np.ndarray:
+    """Close 1-px cracks of ``mask`` made of pixels the belt model never saw.
+
+    A pixel that had no depth in every belt frame (the shadow line of a rail) has no model,
+    hence no height, even when an object over it is measured; an object lying across that line
+    would be cut in two along it. Such pixels (valid depth, no height) that a 3x3 closing of
+    the mask covers, and whose depth is within :data:`BRIDGE_MM` of every mask pixel beside
+    them (the same surface, not a belt gap between two objects), are object. Pixels without
+    depth are left to the hole and rim fills.
+    """
+    unmodelled = np.isnan(height) & (depth > 0)
+    if not unmodelled.any() or not mask.any():
+        return mask
+    closed = cv2.morphologyEx(mask.view(np.uint8), cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
+    ys, xs = np.nonzero(closed.view(bool) & unmodelled & ~mask)
+    if ys.size == 0:
+        return mask
+    h, w = mask.shape
+    z = depth[ys, xs] * MM_PER_M
+    ok = np.ones(ys.size, bool)
+    for dy in (-1, 0, 1):
+        for dx in (-1, 0, 1):
+            ny, nx = np.clip(ys + dy, 0, h - 1), np.clip(xs + dx, 0, w - 1)
+            beside = mask[ny, nx]
+            ok &= ~beside | (np.abs(depth[ny, nx] * MM_PER_M - z) <= BRIDGE_MM)
+    out = mask.copy()
+    out[ys[ok], xs[ok]] = True
+    return out
 
 
 def _fill_holes(mask: np.ndarray, height: np.ndarray, max_hole_px: int) -> np.ndarray:
