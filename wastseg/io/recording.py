@@ -52,9 +52,9 @@ from wastseg.io.writer import GT_METADATA_NAME, Topics
 from wastseg.types import NS_PER_S, SCENE_KINDS, Frame, GroundTruth, Intrinsics
 
 _DEFAULT_TOPICS: Final = Topics()
-#: How many chunks frames() decompresses ahead of the frame being decoded.
-_PREFETCH_CHUNKS: Final = 2
 _NS_PER_MS: Final = 1_000_000
+#: At most this many frames per frames() worker task (a task is one chunk's frames).
+_TASK_FRAMES: Final = 8
 
 
 class Recording:
@@ -524,49 +524,50 @@ class Recording:
             for i in indices:
                 yield job(i)
             return
-        # One thread decompresses the chunks ahead, in file order (at most _PREFETCH_CHUNKS ahead
-        # of the frames being decoded); the workers decode frames. zstd, lz4, the CRC (ISA-L) and
-        # cv2.imdecode release the GIL, so the two overlap on two cores.
-        order, frame_pos = self._chunk_schedule(indices)
-        prefetch = ThreadPoolExecutor(max_workers=1, thread_name_prefix="wastseg-chunks")
+        # Each task is one chunk's frames (those whose last message is in it): the worker that
+        # takes it decompresses the chunk (zstd/lz4, the ISA-L CRC, libjpeg-turbo, OpenCV and
+        # numpy release the GIL) and decodes its frames, so the chunk's bytes stay in that
+        # core's cache and two cores never wait for one decompression thread.
+        frame_pos, split = self._chunk_schedule(indices)
+        groups = [
+            g[j : j + _TASK_FRAMES].tolist()  # many small frames a chunk: several tasks
+            for g in np.split(np.arange(len(indices)), np.flatnonzero(np.diff(frame_pos)) + 1)
+            for j in range(0, len(g), _TASK_FRAMES)
+        ]
+
+        def task(ks: list[int]):  # noqa: ANN202
+            # A frame split across two chunks goes last: its other chunk is likely being
+            # decompressed by another worker right now.
+            done = {k: job(indices[k]) for k in sorted(ks, key=lambda k: bool(split[k]))}
+            return [done[k] for k in ks]
+
         pool = ThreadPoolExecutor(max_workers=self._workers, thread_name_prefix="wastseg-decode")
-        next_chunk = 0
-
-        def submit(k: int):  # noqa: ANN202 - k: position of the frame in ``indices``
-            nonlocal next_chunk
-            upto = min(frame_pos[k] + _PREFETCH_CHUNKS, len(order) - 1)
-            while next_chunk <= upto:
-                prefetch.submit(self._cache.prefetch, order[next_chunk])
-                next_chunk += 1
-            return pool.submit(job, indices[k])
-
         try:
-            window: deque = deque(submit(k) for k in range(min(len(indices), 4 * self._workers)))
-            k_next = len(window)
+            ahead = self._workers + 1
+            window: deque = deque(pool.submit(task, g) for g in groups[:ahead])
+            g_next = len(window)
             while window:
                 fut = window.popleft()
-                if k_next < len(indices):
-                    window.append(submit(k_next))
-                    k_next += 1
-                yield fut.result()
+                if g_next < len(groups):
+                    window.append(pool.submit(task, groups[g_next]))
+                    g_next += 1
+                yield from fut.result()
         finally:
             pool.shutdown(wait=True, cancel_futures=True)
-            prefetch.shutdown(wait=True, cancel_futures=True)
 
-    def _chunk_schedule(self, indices: range) -> tuple[list[int], np.ndarray]:
-        """Chunks holding ``indices``' messages in first-use order, and for each frame the
-        position in that order of the last chunk it needs."""
+    def _chunk_schedule(self, indices: range) -> tuple[np.ndarray, np.ndarray]:
+        """For each frame of ``indices``: the position of the last chunk it needs in the order
+        the chunks are first needed, and whether its colour and depth are in different chunks."""
         sel = np.asarray(indices, dtype=np.int64)
         cd = self._msgs(self._depth).chunk[self._d_idx[sel]]
         cc = self._msgs(self._color).chunk[self._c_idx[sel]]
         both = np.stack([cd, cc], axis=1).ravel()
         pos = {c: n for n, c in enumerate(dict.fromkeys(int(c) for c in both if c >= 0))}
-        order = list(pos)
         frame_pos = np.array(
             [max(pos.get(int(a), 0), pos.get(int(b), 0)) for a, b in zip(cd, cc, strict=True)],
             dtype=np.int64,
         )
-        return order, frame_pos
+        return frame_pos, cd != cc
 
     def index_at(self, t_ns: int) -> int:
         """Index of the frame nearest in time to ``t_ns``."""
