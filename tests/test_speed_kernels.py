@@ -112,3 +112,31 @@ def test_feature_crop_matches_the_opencv_expressions(sigma) -> None:
     filled[holes] = np.median(ref_dmm[vu8.view(bool)])
     np.testing.assert_array_equal(lab, cv2.bitwise_and(ref_lab, ref_lab, mask=mu8))
     np.testing.assert_array_equal(dmm, cv2.bitwise_and(filled, filled, mask=mu8))
+
+
+def test_dropout_kernels_match_dilate_median_and_norm() -> None:
+    from wastseg.background._dropouts import _median_colour, _nearer, _ring_samples
+
+    rng = np.random.default_rng(11)
+    h, w, r = 41, 37, 6
+    region = np.zeros((h, w), bool)
+    region[18:23, 15:19] = True
+    region[22, 19:21] = True
+    sub = np.where(rng.random((h, w)) < 0.5, 2, 0).astype(np.int32)
+    sub[rng.random((h, w)) < 0.1] = 5  # another blob: neither sample
+    sub[region] = 0
+    known = rng.random((h, w)) < 0.8
+    disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+    half = ((disc.sum(axis=1) - 1) // 2).astype(np.int64)
+    on_blob, on_belt = _ring_samples(region, sub, known, 2, half)
+    ring = cv2.dilate(region.view(np.uint8), disc).view(bool)
+    np.testing.assert_array_equal(on_blob, np.flatnonzero(ring & (sub == 2) & known))
+    np.testing.assert_array_equal(on_belt, np.flatnonzero(ring & (sub == 0) & known))
+    lab = rng.integers(0, 256, (h, w, 3), dtype=np.uint8)
+    for idx in (on_blob, on_blob[:-1]):  # odd and even counts
+        ref = np.median(lab.astype(np.float32).reshape(-1, 3)[idx], axis=0)
+        np.testing.assert_array_equal(_median_colour(lab, idx), ref)
+    m1, m2 = np.float32([120.5, 130.25, 127.0]), np.float32([60.0, 140.5, 110.75])
+    lab32 = lab.astype(np.float32)
+    ref = region & (np.linalg.norm(lab32 - m1, axis=2) < np.linalg.norm(lab32 - m2, axis=2))
+    np.testing.assert_array_equal(_nearer(lab, region, m1, m2), ref)

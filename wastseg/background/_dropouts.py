@@ -22,9 +22,13 @@ from typing import Final
 
 import cv2
 import numpy as np
+from numba import njit
 
 #: Gaussian smoothing of the colour image before the per-pixel comparison (px).
 SMOOTH_SIGMA_PX: Final = 1.5
+#: Margin (px) of the crop that is smoothed round a region: more than the radius of OpenCV's
+#: 8-bit Gaussian kernel for SMOOTH_SIGMA_PX (round(6 sigma + 1) | 1 taps).
+_BLUR_PAD_PX: Final = int(np.ceil(3 * SMOOTH_SIGMA_PX)) + 2
 #: Fewest valid pixels of the blob and of the belt round a region to take their colour from.
 MIN_SAMPLES: Final = 10
 
@@ -60,61 +64,227 @@ def fill_dropouts(
         is still one 8-connected piece.
     """
     out = np.array(labels, np.int32, copy=True)
-    holes = (~np.asarray(known, bool)) & (out == 0)
-    if not holes.any() or not (out > 0).any():
+    known = np.asarray(known, bool)
+    holes = _holes(known, out)
+    if holes is None:
         return out
-    n, comp, stats, _ = cv2.connectedComponentsWithStats(
-        holes.view(np.uint8), connectivity=8, ltype=cv2.CV_32S
-    )
+    n, comp = cv2.connectedComponents(holes, connectivity=8, ltype=cv2.CV_32S)
+    # Regions are 8-connected, so no two are 8-adjacent: what one region adds never borders
+    # another, and the pixels it adds have no height, so they are nobody's colour sample.
+    # Each region's test depends on the input labels only: the blobs a region touches (its
+    # 8-neighbours' labels) are found for all regions in one pass, only regions of at most
+    # max_px pixels that touch exactly one blob are looked at, and their samples are taken
+    # before any region is filled.
+    area, box, touch_lo, touch_hi = _region_stats(comp, n, out)
     h, w = out.shape
     r = int(radius_px)
     disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
-    lab_img = None
-    for c in range(1, n):
-        x, y, bw, bh, area = (int(v) for v in stats[c])
-        if area > max_px:
-            continue
+    half = ((disc.sum(axis=1) - 1) // 2).astype(np.int64)  # the disc's half width per row
+    todo = (area <= max_px) & (touch_hi > 0) & (touch_lo == touch_hi)
+    todo[0] = False
+    looked = []
+    for c in np.flatnonzero(todo):
+        x, y, bw, bh = (int(v) for v in box[c])
         y0, y1, x0, x1 = max(y - r, 0), min(y + bh + r, h), max(x - r, 0), min(x + bw + r, w)
         region = comp[y0:y1, x0:x1] == c
-        sub = out[y0:y1, x0:x1]
-        touch = cv2.dilate(region.view(np.uint8), np.ones((3, 3), np.uint8)).view(bool)
-        blobs = np.unique(sub[touch & (sub > 0)])
-        if blobs.size != 1:
-            continue
-        blob = sub == blobs[0]
-        ring = cv2.dilate(region.view(np.uint8), disc).view(bool)
-        valid = np.asarray(known[y0:y1, x0:x1], bool)
-        on_blob, on_belt = ring & blob & valid, ring & (sub == 0) & valid
-        if on_blob.sum() < MIN_SAMPLES or on_belt.sum() < MIN_SAMPLES:
-            continue
-        if lab_img is None:
-            smooth = cv2.GaussianBlur(np.ascontiguousarray(rgb), (0, 0), SMOOTH_SIGMA_PX)
-            lab_img = cv2.cvtColor(smooth, cv2.COLOR_RGB2LAB).astype(np.float32)
-        lab = lab_img[y0:y1, x0:x1]
-        m_blob = np.median(lab[on_blob], axis=0)
-        m_belt = np.median(lab[on_belt], axis=0)
+        # valid blob and belt pixels within the disc round the region (a dilation by it)
+        on_blob, on_belt = _ring_samples(
+            region, out[y0:y1, x0:x1], known[y0:y1, x0:x1], touch_hi[c], half
+        )
+        if len(on_blob) >= MIN_SAMPLES and len(on_belt) >= MIN_SAMPLES:
+            looked.append((touch_hi[c], (y0, y1, x0, x1), region, on_blob, on_belt))
+    if not looked:
+        return _raster_order(out)
+    # The smoothed colour of the regions' crops only: blurred with a margin wider than the
+    # kernel's radius, so every crop pixel has its whole-image value (LAB is per pixel);
+    # uint8 LAB, which the kernels read as float32.
+    crops = np.array([q[1] for q in looked])
+    b0, b1 = max(crops[:, 0].min() - _BLUR_PAD_PX, 0), min(crops[:, 1].max() + _BLUR_PAD_PX, h)
+    a0, a1 = max(crops[:, 2].min() - _BLUR_PAD_PX, 0), min(crops[:, 3].max() + _BLUR_PAD_PX, w)
+    smooth = cv2.GaussianBlur(np.ascontiguousarray(rgb[b0:b1, a0:a1]), (0, 0), SMOOTH_SIGMA_PX)
+    lab_img = cv2.cvtColor(smooth, cv2.COLOR_RGB2LAB)
+    for blob_id, (y0, y1, x0, x1), region, on_blob, on_belt in looked:
+        lab = lab_img[y0 - b0 : y1 - b0, x0 - a0 : x1 - a0]
+        m_blob = _median_colour(lab, on_blob)  # = np.median(lab[mask], axis=0)
+        m_belt = _median_colour(lab, on_belt)
         if float(np.linalg.norm(m_blob - m_belt)) < min_contrast:
             continue
-        d_blob = np.linalg.norm(lab - m_blob, axis=2)
-        d_belt = np.linalg.norm(lab - m_belt, axis=2)
-        take = region & (d_blob < d_belt)
+        take = _nearer(lab, region, m_blob, m_belt)  # region & (|lab - m_blob| < |lab - m_belt|)
         if not take.any():
             continue
+        sub = out[y0:y1, x0:x1]
+        blob = sub == blob_id
         k, pieces = cv2.connectedComponents((take | blob).view(np.uint8), connectivity=4)
         attached = np.zeros(k, bool)
         attached[pieces[blob]] = True
         take &= attached[pieces]
-        sub[take] = blobs[0]
+        sub[take] = blob_id
     return _raster_order(out)
 
 
-def _raster_order(labels: np.ndarray) -> np.ndarray:
+@njit(cache=True, nogil=True)
+def _ring_samples(region, sub, known, blob_id, half):
+    """Flat indices (raster order) of the valid pixels of blob ``blob_id`` and of the belt
+    (label 0) that a dilation of ``region`` by the disc with row half widths ``half`` covers
+    (``cv2.dilate``: the disc centred, nothing beyond the crop)."""
+    h, w = region.shape
+    r = (half.shape[0] - 1) // 2
+    # per row, the distance from each pixel to the row's nearest region pixel
+    big = h + w + r + 1
+    near = np.full((h, w), big, np.int64)
+    rows = np.zeros(h, np.bool_)
+    for y in range(h):
+        last = -big
+        for x in range(w):
+            if region[y, x]:
+                last = x
+                rows[y] = True
+            near[y, x] = x - last
+        last = 2 * big
+        for x in range(w - 1, -1, -1):
+            if region[y, x]:
+                last = x
+            near[y, x] = min(near[y, x], last - x)
+    blob = np.empty(h * w, np.int64)
+    belt = np.empty(h * w, np.int64)
+    nb = 0
+    ne = 0
+    for y in range(h):
+        for x in range(w):
+            v = sub[y, x]
+            if not known[y, x] or (v != blob_id and v != 0):
+                continue
+            hit = False
+            for yy in range(max(y - r, 0), min(y + r + 1, h)):
+                if rows[yy] and near[yy, x] <= half[yy - y + r]:
+                    hit = True
+                    break
+            if not hit:
+                continue
+            if v == blob_id:
+                blob[nb] = y * w + x
+                nb += 1
+            else:
+                belt[ne] = y * w + x
+                ne += 1
+    return blob[:nb], belt[:ne]
+
+
+@njit(cache=True, nogil=True)
+def _median_colour(lab, idx):
+    """Per channel, the median of ``lab`` (uint8 or float32) at flat pixel indices ``idx``
+    (float32; the mean of the two middle values for an even count, as ``np.median``)."""
+    w = lab.shape[1]
+    n = idx.shape[0]
+    k = n // 2
+    out = np.empty(3, np.float32)
+    v = np.empty(n, np.float32)
+    for ch in range(3):
+        for i in range(n):
+            v[i] = np.float32(lab[idx[i] // w, idx[i] % w, ch])
+        v = np.partition(v, k)  # v[k] is the k-th smallest, v[:k] the smaller ones
+        if n % 2 == 1:
+            out[ch] = v[k]
+        else:
+            out[ch] = (v[:k].max() + v[k]) / np.float32(2.0)
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _nearer(lab, region, m_blob, m_belt):
+    """``region`` pixels whose colour is nearer ``m_blob`` than ``m_belt`` (float32 Euclidean
+    distances summed in channel order, as ``np.linalg.norm(lab - m, axis=2)``)."""
+    h, w = region.shape
+    out = np.zeros((h, w), np.bool_)
+    for y in range(h):
+        for x in range(w):
+            if not region[y, x]:
+                continue
+            a0 = np.float32(lab[y, x, 0]) - m_blob[0]
+            a1 = np.float32(lab[y, x, 1]) - m_blob[1]
+            a2 = np.float32(lab[y, x, 2]) - m_blob[2]
+            b0 = np.float32(lab[y, x, 0]) - m_belt[0]
+            b1 = np.float32(lab[y, x, 1]) - m_belt[1]
+            b2 = np.float32(lab[y, x, 2]) - m_belt[2]
+            da = np.sqrt((a0 * a0 + a1 * a1) + a2 * a2)
+            db = np.sqrt((b0 * b0 + b1 * b1) + b2 * b2)
+            out[y, x] = da < db
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _holes(known, labels):
+    """uint8 1 where there is no height and no blob; None when there is no such pixel or no
+    blob at all."""
+    h, w = labels.shape
+    holes = np.zeros((h, w), np.uint8)
+    any_hole = False
+    any_blob = False
+    for y in range(h):
+        for x in range(w):
+            if labels[y, x] > 0:
+                any_blob = True
+            elif not known[y, x]:
+                holes[y, x] = 1
+                any_hole = True
+    if not (any_hole and any_blob):
+        return None
+    return holes
+
+
+@njit(cache=True, nogil=True)
+def _region_stats(comp, n, labels):
+    """Per region 0..n-1 of ``comp``: pixels, bounding box ``(x, y, width, height)`` (as
+    ``cv2.connectedComponentsWithStats``), and the smallest and largest blob label among its
+    pixels' 8-neighbours (``touch_lo`` > ``touch_hi`` = 0 when it touches none)."""
+    h, w = comp.shape
+    area = np.zeros(n, np.int64)
+    x0 = np.full(n, w, np.int64)
+    y0 = np.full(n, h, np.int64)
+    x1 = np.full(n, -1, np.int64)
+    y1 = np.full(n, -1, np.int64)
+    lo = np.full(n, np.iinfo(np.int32).max, np.int32)
+    hi = np.zeros(n, np.int32)
+    for y in range(h):
+        for x in range(w):
+            c = comp[y, x]
+            if c == 0:
+                continue
+            area[c] += 1
+            x0[c] = min(x0[c], x)
+            y0[c] = min(y0[c], y)
+            x1[c] = max(x1[c], x)
+            y1[c] = max(y1[c], y)
+            for yy in range(max(y - 1, 0), min(y + 2, h)):
+                for xx in range(max(x - 1, 0), min(x + 2, w)):
+                    v = labels[yy, xx]
+                    if v > 0:
+                        lo[c] = min(lo[c], v)
+                        hi[c] = max(hi[c], v)
+    box = np.empty((n, 4), np.int64)
+    for c in range(n):
+        box[c, 0] = x0[c]
+        box[c, 1] = y0[c]
+        box[c, 2] = x1[c] - x0[c] + 1
+        box[c, 3] = y1[c] - y0[c] + 1
+    return area, box, lo, hi
+
+
+@njit(cache=True, nogil=True)
+def _raster_order(labels):
     """Renumber 1..N in raster order of each label's first pixel (an added pixel can come
-    before its blob's old first pixel)."""
-    flat = labels.ravel()
-    ids, first = np.unique(flat, return_index=True)
-    keep = ids > 0
-    ids, first = ids[keep], first[keep]
-    lut = np.zeros(int(ids.max(initial=0)) + 1, np.int32)
-    lut[ids[np.argsort(first, kind="stable")]] = np.arange(1, ids.size + 1, dtype=np.int32)
-    return lut[labels]
+    before its blob's old first pixel); a new int32 image."""
+    h, w = labels.shape
+    lut = np.zeros(labels.max() + 1, np.int32)
+    k = 0
+    for y in range(h):
+        for x in range(w):
+            v = labels[y, x]
+            if v > 0 and lut[v] == 0:
+                k += 1
+                lut[v] = k
+    out = np.empty((h, w), np.int32)
+    for y in range(h):
+        for x in range(w):
+            out[y, x] = lut[labels[y, x]]
+    return out
