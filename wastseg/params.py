@@ -439,6 +439,33 @@ class RefineParams(StageParams):
     neck_max_piece_px: int = param(
         2000, min=1, max=1000000, unit="px", help="largest piece a neck cut takes off"
     )
+    join_occluded: bool = param(
+        True,
+        help="join two collinear parts of an object that another object lies across "
+        "(beyond the paper)",
+    )
+    join_min_px: int = param(
+        500, min=1, max=1000000, unit="px", help="smallest part that is joined"
+    )
+    join_max_angle_deg: float = param(
+        12.0, min=0.0, max=90.0, step=0.5, unit="deg", help="largest angle between the parts' axes"
+    )
+    join_max_step_mm: float = param(
+        20.0,
+        min=0.0,
+        max=500.0,
+        step=0.5,
+        unit="mm",
+        help="largest depth step between the facing ends",
+    )
+    join_min_above_mm: float = param(
+        10.0,
+        min=0.0,
+        max=500.0,
+        step=0.5,
+        unit="mm",
+        help="the object in the gap lies at least this far above the parts' surface",
+    )
 
 
 STAGE_CLASSES: Final = (
@@ -609,6 +636,7 @@ PAPER_PRESET: Final[dict[str, Any]] = {
     "relabel.w_depth": 3.0,
     "relabel.new_body_px": 0,
     "refine.split_necks": False,
+    "refine.join_occluded": False,
 }
 
 PRESETS: Final[dict[str, dict[str, Any]]] = {"default": {}, "paper": PAPER_PRESET}

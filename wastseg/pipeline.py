@@ -48,7 +48,7 @@ from wastseg.objects import ObjectInstance, objects
 from wastseg.params import Params
 from wastseg.relabel import refine, relabel
 from wastseg.superpixels import Superpixels, superpixels
-from wastseg.types import Frame
+from wastseg.types import MM_PER_M, Frame
 
 #: Layer names every result carries (2-D arrays of the frame's shape).
 LAYERS = (
@@ -119,10 +119,11 @@ def _relabel(sp: Superpixels, amb: Ambiguity, inner: np.ndarray, p: Any) -> tupl
 
 
 def _refine(
-    relabeled: np.ndarray, inner: np.ndarray, ambiguous: np.ndarray, p: Any
+    frame: Frame, relabeled: np.ndarray, inner: np.ndarray, ambiguous: np.ndarray, p: Any
 ) -> tuple[Any, ...]:
     support = neck_support(inner, ambiguous) if p.split_necks else None
-    return (refine(relabeled, p, support),)
+    depth_mm = frame.depth * MM_PER_M if p.join_occluded else None
+    return (refine(relabeled, p, support, depth_mm),)
 
 
 def _objects(frame: Frame, labels: np.ndarray) -> tuple[Any, ...]:
@@ -155,7 +156,13 @@ STAGES: tuple[Stage, ...] = (
         ("amb", "borderline", "ambiguous", "bodies", "regions"),
     ),
     Stage("relabel", _relabel, "relabel", ("sp", "amb", "inner_edges"), ("relabeled",)),
-    Stage("refine", _refine, "refine", ("relabeled", "inner_edges", "ambiguous"), ("labels",)),
+    Stage(
+        "refine",
+        _refine,
+        "refine",
+        ("frame", "relabeled", "inner_edges", "ambiguous"),
+        ("labels",),
+    ),
     Stage("objects", _objects, None, ("frame", "labels"), ("objects",)),
 )
 

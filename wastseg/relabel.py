@@ -27,6 +27,7 @@ from numba import njit
 
 from wastseg.ambiguous import Ambiguity, components
 from wastseg.necks import split_necks
+from wastseg.occlusion import join_occluded
 from wastseg.params import RefineParams, RelabelParams
 from wastseg.superpixels import Superpixels
 
@@ -153,7 +154,10 @@ def _new_bodies(
 
 
 def refine(
-    labels: np.ndarray, p: RefineParams, neck_support: np.ndarray | None = None
+    labels: np.ndarray,
+    p: RefineParams,
+    neck_support: np.ndarray | None = None,
+    depth_mm: np.ndarray | None = None,
 ) -> np.ndarray:
     """Give isolated fragments their neighbours' label; split necks; make labels consecutive.
 
@@ -171,6 +175,9 @@ def refine(
     p : RefineParams
     neck_support : (H, W) bool ndarray, optional
         Where a neck cut may run (:func:`wastseg.necks.neck_support`); None: no neck cuts.
+    depth_mm : (H, W) float ndarray, optional
+        Depth in mm (0 = unknown); with ``p.join_occluded``, the two parts of an object that
+        another lies across get one label (:func:`wastseg.occlusion.join_occluded`).
 
     Returns
     -------
@@ -197,6 +204,8 @@ def refine(
             break
     if p.split_necks and neck_support is not None:
         work = split_necks(work, np.asarray(neck_support, bool)[crop], p)
+    if p.join_occluded and depth_mm is not None:
+        work = join_occluded(work, np.asarray(depth_mm)[crop], p)
     out[crop] = work
     return consecutive(out)
 
