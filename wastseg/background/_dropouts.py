@@ -172,22 +172,32 @@ def _ring_samples(region, sub, known, blob_id, half):
 
 @njit(cache=True, nogil=True)
 def _median_colour(lab, idx):
-    """Per channel, the median of ``lab`` (uint8 or float32) at flat pixel indices ``idx``
-    (float32; the mean of the two middle values for an even count, as ``np.median``)."""
+    """Per channel, the median of uint8 ``lab`` at flat pixel indices ``idx`` (float32; the
+    mean of the two middle values for an even count, as ``np.median``), from a histogram."""
     w = lab.shape[1]
     n = idx.shape[0]
-    k = n // 2
     out = np.empty(3, np.float32)
-    v = np.empty(n, np.float32)
     for ch in range(3):
+        hist = np.zeros(256, np.int64)
         for i in range(n):
-            v[i] = np.float32(lab[idx[i] // w, idx[i] % w, ch])
-        v = np.partition(v, k)  # v[k] is the k-th smallest, v[:k] the smaller ones
-        if n % 2 == 1:
-            out[ch] = v[k]
-        else:
-            out[ch] = (v[:k].max() + v[k]) / np.float32(2.0)
+            hist[lab[idx[i] // w, idx[i] % w, ch]] += 1
+        out[ch] = _middle(hist, n)
     return out
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _middle(hist, n):
+    """Median (float32) of the n values counted in ``hist``."""
+    lo_rank, hi_rank = (n - 1) // 2, n // 2  # 0-based ranks of the middle value(s)
+    seen = 0
+    lo = -1
+    for v in range(hist.shape[0]):
+        seen += hist[v]
+        if lo < 0 and seen > lo_rank:
+            lo = v
+        if seen > hi_rank:
+            return (np.float32(lo) + np.float32(v)) / np.float32(2.0)
+    return np.float32(np.nan)
 
 
 @njit(cache=True, nogil=True)
