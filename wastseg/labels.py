@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 
 def relabel_consecutive(labels: np.ndarray) -> np.ndarray:
@@ -49,3 +50,64 @@ def padded_box(mask: np.ndarray, pad: int) -> tuple[int, int, int, int] | None:
         max(0, int(cols[0]) - pad),
         min(w, int(cols[-1]) + pad + 1),
     )
+
+
+def label_stats(labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per label: pixel count, bounding box and first and second moments, in one pass.
+
+    Parameters
+    ----------
+    labels : (H, W) integer ndarray
+        Ids >= 0, 0 = background.
+
+    Returns
+    -------
+    boxes : (N + 1, 4) int64 ndarray
+        ``(y0, y1, x0, x1)`` half-open per id 0..N (N = max id); ``(0, 0, 0, 0)`` for absent ids.
+    moments : (N + 1, 6) float64 ndarray
+        ``(n, sum x, sum y, sum x^2, sum x y, sum y^2)`` per id.
+
+    Examples
+    --------
+    >>> boxes, m = label_stats(np.array([[0, 2], [2, 2]]))
+    >>> boxes[2].tolist(), m[2, 0]
+    ([0, 2, 0, 2], 3.0)
+    """
+    lab = np.ascontiguousarray(labels)
+    if lab.dtype.kind not in "iu":
+        raise ValueError(f"`labels` must be an integer image, got {lab.dtype}")
+    n = int(lab.max(initial=0))
+    return _label_stats(lab, n)
+
+
+@njit(cache=True, nogil=True)
+def _label_stats(lab, n):
+    h, w = lab.shape
+    boxes = np.zeros((n + 1, 4), np.int64)
+    boxes[:, 0] = h
+    boxes[:, 2] = w
+    m = np.zeros((n + 1, 6), np.float64)
+    for y in range(h):
+        for x in range(w):
+            v = lab[y, x]
+            if v < 0:
+                continue
+            if y < boxes[v, 0]:
+                boxes[v, 0] = y
+            if y + 1 > boxes[v, 1]:
+                boxes[v, 1] = y + 1
+            if x < boxes[v, 2]:
+                boxes[v, 2] = x
+            if x + 1 > boxes[v, 3]:
+                boxes[v, 3] = x + 1
+            m[v, 0] += 1.0
+            m[v, 1] += x
+            m[v, 2] += y
+            m[v, 3] += x * x
+            m[v, 4] += x * y
+            m[v, 5] += y * y
+    for v in range(n + 1):
+        if m[v, 0] == 0:
+            boxes[v, 0] = 0
+            boxes[v, 2] = 0
+    return boxes, m

@@ -22,8 +22,8 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
-from scipy import ndimage
 
+from wastseg.labels import label_stats
 from wastseg.params import RefineParams
 
 #: The piece cut off holds at most this share of the segment (the rest is the body).
@@ -80,24 +80,26 @@ def split_necks(labels: np.ndarray, support: np.ndarray, p: RefineParams) -> np.
         raise ValueError(
             f"`support` (shape {support.shape}) must have the shape of `labels` (shape {out.shape})"
         )
-    todo = [int(v) for v in np.unique(out) if v > 0]
-    nxt = int(out.max()) + 1
+    boxes, moments = label_stats(out)
+    big = moments[:, 0] >= 2 * p.neck_min_piece_px
+    big[0] = False
+    todo = [int(v) for v in np.flatnonzero(big)]
+    nxt = len(boxes)
     for _ in range(MAX_ROUNDS):
         if not todo:
             break
-        boxes = ndimage.find_objects(out, max_label=nxt - 1)
         again = []
         for lab in todo:
-            box = boxes[lab - 1]
-            if box is None:
-                continue
-            piece = _best_cut(out, support, lab, box, p)
+            y0, y1, x0, x1 = (int(v) for v in boxes[lab])
+            piece = _best_cut(out, support, lab, (slice(y0, y1), slice(x0, x1)), p)
             if piece is None:
                 continue
             ys, xs = piece
             out[ys, xs] = nxt
             again += [lab, nxt]
             nxt += 1
+        if again:
+            boxes, _ = label_stats(out)
         todo = again
     return out
 

@@ -27,6 +27,7 @@ from typing import Final
 
 import numpy as np
 
+from wastseg.labels import label_stats
 from wastseg.params import RefineParams
 
 #: Narrower part's width at least this share of the wider one's.
@@ -41,8 +42,6 @@ COVERED: Final = 0.9
 END_PX: Final = 8.0
 #: Collinear: each centroid within this many widths of the other part's axis line.
 MAX_OFFSET_WIDTHS: Final = 0.75
-#: Width = this percentile range of the pixels' offsets across the axis.
-WIDTH_PCT: Final = (5.0, 95.0)
 
 
 @dataclass(frozen=True)
@@ -52,8 +51,7 @@ class _Part:
     centre: np.ndarray  # (2,) x, y
     axis: np.ndarray  # (2,) unit
     width: float
-    xy: np.ndarray  # (n, 2) float64
-    z: np.ndarray  # (n,) mm, NaN unknown
+    box: np.ndarray  # (4,) y0, y1, x0, x1
 
 
 def join_occluded(labels: np.ndarray, depth_mm: np.ndarray, p: RefineParams) -> np.ndarray:
@@ -88,16 +86,26 @@ def join_occluded(labels: np.ndarray, depth_mm: np.ndarray, p: RefineParams) -> 
     parts = _parts(out, depth_mm, p.join_min_px)
     if len(parts) < 2:
         return out
-    z = np.where(depth_mm > 0, depth_mm, np.nan)
+    pixels: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+    def pix(part: _Part) -> tuple[np.ndarray, np.ndarray]:
+        if part.label not in pixels:
+            pixels[part.label] = _pixels(part, out, depth_mm)
+        return pixels[part.label]
+
     best: dict[int, tuple[float, int]] = {}
     for i, a in enumerate(parts):
         for b in parts[i + 1 :]:
-            gap = _gap(a, b, out, z, p)
+            if not _aligned(a, b, p):
+                continue
+            gap = _gap(a, b, pix(a), pix(b), out, depth_mm, p)
             if gap is None:
                 continue
             for u, v in ((a.label, b.label), (b.label, a.label)):
                 if u not in best or gap < best[u][0]:
                     best[u] = (gap, v)
+    if not best:
+        return out
     parent = {pt.label: pt.label for pt in parts}
 
     def find(x: int) -> int:
@@ -118,32 +126,32 @@ def join_occluded(labels: np.ndarray, depth_mm: np.ndarray, p: RefineParams) -> 
 
 
 def _parts(labels: np.ndarray, depth_mm: np.ndarray, min_px: int) -> list[_Part]:
-    flat = labels.ravel()
-    counts = np.bincount(flat)
-    big = np.flatnonzero(counts >= min_px)
+    """Segments of at least ``min_px`` pixels with their axis and width from their moments;
+    pixel lists are filled in later, only for segments in a candidate pair."""
+    boxes, m = label_stats(labels)
+    big = np.flatnonzero(m[:, 0] >= min_px)
     big = big[big > 0]
-    if big.size < 2:
-        return []
-    ys, xs = np.nonzero(np.isin(labels, big))
-    labs = labels[ys, xs]
-    order = np.argsort(labs, kind="stable")
-    ys, xs, labs = ys[order], xs[order], labs[order]
-    starts = np.searchsorted(labs, big)
-    ends = np.searchsorted(labs, big, side="right")
     out = []
-    for lab, s, e in zip(big, starts, ends, strict=True):
-        xy = np.stack([xs[s:e], ys[s:e]], axis=1).astype(np.float64)
-        centre = xy.mean(axis=0)
-        d = xy - centre
-        cov = d.T @ d / len(d)
+    for lab in big:
+        n, sx, sy, sxx, sxy, syy = m[lab]
+        cx, cy = sx / n, sy / n
+        cov = np.array(
+            [[sxx / n - cx * cx, sxy / n - cx * cy], [sxy / n - cx * cy, syy / n - cy * cy]]
+        )
         w, v = np.linalg.eigh(cov)
-        axis = v[:, 1]
-        across = d @ np.array([-axis[1], axis[0]])
-        lo, hi = np.percentile(across, WIDTH_PCT)
-        zz = depth_mm[ys[s:e], xs[s:e]]
-        zz = np.where(zz > 0, zz, np.nan)
-        out.append(_Part(int(lab), e - s, centre, axis, float(hi - lo), xy, zz))
+        # a uniform band of width b has variance b^2 / 12 across
+        width = float(np.sqrt(12.0 * max(w[0], 0.0)))
+        out.append(_Part(int(lab), int(n), np.array([cx, cy]), v[:, 1], width, boxes[lab]))
     return out
+
+
+def _pixels(part: _Part, labels: np.ndarray, depth_mm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(xy (n, 2) float64, z (n,) mm with NaN unknown) of a part's pixels."""
+    y0, y1, x0, x1 = (int(v) for v in part.box)
+    ys, xs = np.nonzero(labels[y0:y1, x0:x1] == part.label)
+    z = depth_mm[ys + y0, xs + x0]
+    xy = np.stack([xs + x0, ys + y0], axis=1).astype(np.float64)
+    return xy, np.where(z > 0, z, np.nan)
 
 
 def _line_fit(t: np.ndarray, z: np.ndarray) -> np.ndarray | None:
@@ -154,28 +162,44 @@ def _line_fit(t: np.ndarray, z: np.ndarray) -> np.ndarray | None:
     return np.polyfit(t[ok], z[ok], 1)
 
 
-def _gap(a: _Part, b: _Part, labels: np.ndarray, z: np.ndarray, p: RefineParams) -> float | None:
-    """Length of the occluded gap between ``a`` and ``b`` if they are one object, else None."""
+def _aligned(a: _Part, b: _Part, p: RefineParams) -> bool:
+    """Axes parallel, centroids on each other's axis line, widths alike (moments only)."""
     cos = abs(float(a.axis @ b.axis))
     if cos < np.cos(np.radians(p.join_max_angle_deg)):
-        return None
+        return False
     wide = max(a.width, b.width)
-    if min(a.width, b.width) < WIDTH_RATIO * wide or wide <= 0:
-        return None
+    if wide <= 0 or min(a.width, b.width) < WIDTH_RATIO * wide:
+        return False
     for s, t in ((a, b), (b, a)):
         normal = np.array([-s.axis[1], s.axis[0]])
         if abs(float((t.centre - s.centre) @ normal)) > MAX_OFFSET_WIDTHS * wide:
-            return None
+            return False
+    return True
+
+
+def _gap(
+    a: _Part,
+    b: _Part,
+    pix_a: tuple[np.ndarray, np.ndarray],
+    pix_b: tuple[np.ndarray, np.ndarray],
+    labels: np.ndarray,
+    depth_mm: np.ndarray,
+    p: RefineParams,
+) -> float | None:
+    """Length of the occluded gap between aligned parts ``a`` and ``b`` if they are one
+    object, else None."""
+    (a_xy, a_z), (b_xy, b_z) = pix_a, pix_b
+    wide = max(a.width, b.width)
     u = a.axis if float((b.centre - a.centre) @ a.axis) >= 0 else -a.axis
-    ta = (a.xy - a.centre) @ u
-    tb = (b.xy - a.centre) @ u
+    ta = (a_xy - a.centre) @ u
+    tb = (b_xy - a.centre) @ u
     a_end, b_start = float(ta.max()), float(tb.min())
     gap = b_start - a_end
     if gap < 1.0 or gap > max(MAX_GAP_WIDTHS * wide, MAX_GAP_PX):
         return None
     # one surface: each part's depth, fitted linearly along the axis (a tilted plank), meets
     # the other's in the middle of the gap
-    fa, fb = _line_fit(ta, a.z), _line_fit(tb, b.z)
+    fa, fb = _line_fit(ta, a_z), _line_fit(tb, b_z)
     if fa is None or fb is None:
         return None
     mid = 0.5 * (a_end + b_start)
@@ -184,7 +208,7 @@ def _gap(a: _Part, b: _Part, labels: np.ndarray, z: np.ndarray, p: RefineParams)
     za, zb = float(np.polyval(fa, a_end)), float(np.polyval(fb, b_start))
     # sample the gap: along the axis from a's end to b's start, across half the width
     normal = np.array([-u[1], u[0]])
-    off = float(((a.xy[ta >= a_end - END_PX] - a.centre) @ normal).mean())
+    off = float(((a_xy[ta >= a_end - END_PX] - a.centre) @ normal).mean())
     steps = np.arange(1.0, gap, 1.0)
     if steps.size == 0:
         return None
@@ -200,7 +224,8 @@ def _gap(a: _Part, b: _Part, labels: np.ndarray, z: np.ndarray, p: RefineParams)
     frac = np.repeat(steps / gap, len(across))
     surface = za + (zb - za) * frac  # the occluded surface, interpolated
     other = (lab > 0) & (lab != a.label) & (lab != b.label)
-    above = other & (z[yi, xi] <= surface - p.join_min_above_mm)
+    zg = depth_mm[yi, xi]
+    above = other & (zg > 0) & (zg <= surface - p.join_min_above_mm)
     if above.mean() < COVERED:
         return None
     return gap
