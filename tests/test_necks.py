@@ -126,3 +126,15 @@ def test_cuts_only_subdivide_segments(seed: int) -> None:
     assert np.array_equal(out > 0, labels > 0)
     for v in np.unique(out[out > 0]):
         assert len(np.unique(labels[out == v])) == 1
+
+
+def test_label_stats_known_answer() -> None:
+    from wastseg.labels import label_stats
+
+    lab = np.zeros((5, 6), np.int32)
+    lab[1:3, 2:5] = 3
+    boxes, m = label_stats(lab)
+    assert boxes.shape == (4, 4) and boxes[3].tolist() == [1, 3, 2, 5]
+    assert boxes[1].tolist() == [0, 0, 0, 0] and m[1, 0] == 0
+    ys, xs = np.nonzero(lab == 3)
+    assert m[3].tolist() == [6, xs.sum(), ys.sum(), (xs**2).sum(), (xs * ys).sum(), (ys**2).sum()]
