@@ -129,16 +129,27 @@ def _ring_samples(region, sub, known, blob_id, half):
     (``cv2.dilate``: the disc centred, nothing beyond the crop)."""
     h, w = region.shape
     r = (half.shape[0] - 1) // 2
-    # per row, the distance from each pixel to the row's nearest region pixel
-    big = h + w + r + 1
-    near = np.full((h, w), big, np.int64)
     rows = np.zeros(h, np.bool_)
     for y in range(h):
+        for x in range(w):
+            if region[y, x]:
+                rows[y] = True
+                break
+    ry0, ry1 = h, 0  # the region's rows
+    for y in range(h):
+        if rows[y]:
+            ry0 = min(ry0, y)
+            ry1 = y + 1
+    # per region row, the distance from each pixel to the row's nearest region pixel
+    big = h + w + r + 1
+    near = np.full((h, w), big, np.int64)
+    for y in range(ry0, ry1):
+        if not rows[y]:
+            continue
         last = -big
         for x in range(w):
             if region[y, x]:
                 last = x
-                rows[y] = True
             near[y, x] = x - last
         last = 2 * big
         for x in range(w - 1, -1, -1):
@@ -149,13 +160,13 @@ def _ring_samples(region, sub, known, blob_id, half):
     belt = np.empty(h * w, np.int64)
     nb = 0
     ne = 0
-    for y in range(h):
+    for y in range(max(ry0 - r, 0), min(ry1 + r, h)):
         for x in range(w):
             v = sub[y, x]
             if not known[y, x] or (v != blob_id and v != 0):
                 continue
             hit = False
-            for yy in range(max(y - r, 0), min(y + r + 1, h)):
+            for yy in range(max(y - r, ry0), min(y + r + 1, ry1)):
                 if rows[yy] and near[yy, x] <= half[yy - y + r]:
                     hit = True
                     break
