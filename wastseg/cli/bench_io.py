@@ -8,7 +8,9 @@ compress as real ones do). Reports medians over ``--repeats`` runs of:
 - random access: ``rec[i]`` at random indices (cold cache: a fresh recording per repeat) vs
   ``iter_messages(topics, start_time=t, end_time=t + 1)`` of the same frame's messages;
 - sequential: ``rec.frames()`` over the whole file, every frame's colour and depth decoded and
-  touched, vs ``iter_messages(topics)`` (bare: no image decoding), in frames per second.
+  touched, vs ``iter_messages(topics)`` (bare: no image decoding), in frames per second. The
+  two alternate run by run, and the time ratio is the median of each pair's ratio, so that a
+  shared machine's changing load weighs on both alike.
 """
 
 from __future__ import annotations
@@ -116,13 +118,37 @@ def _median_time(fn: Callable[[], object], repeats: int) -> float:
 
 def _median_times(fn: Callable[[], object], repeats: int) -> tuple[float, float]:
     """Median wall and CPU seconds (all threads of this process) of ``fn()``."""
+    wall, cpu = _times(fn, repeats)
+    return statistics.median(wall), statistics.median(cpu)
+
+
+def _times(fn: Callable[[], object], repeats: int) -> tuple[list[float], list[float]]:
     wall, cpu = [], []
     for _ in range(repeats):
         t, c = time.perf_counter(), _cpu_s()
         fn()
         wall.append(time.perf_counter() - t)
         cpu.append(_cpu_s() - c)
-    return statistics.median(wall), statistics.median(cpu)
+    return wall, cpu
+
+
+def _paired_times(
+    ours: Callable[[], object], bare: Callable[[], object], repeats: int
+) -> tuple[float, float, float, float, float]:
+    """Runs of ``ours`` and ``bare`` alternated (so both see the same load on a shared
+    machine): median wall and CPU seconds of each, and the median of the per-pair ratios of
+    wall times."""
+    w_o, c_o, w_b, c_b = [], [], [], []
+    for _ in range(repeats):
+        (w,), (c,) = _times(ours, 1)
+        w_o.append(w)
+        c_o.append(c)
+        (w,), (c,) = _times(bare, 1)
+        w_b.append(w)
+        c_b.append(c)
+    med = statistics.median
+    ratio = med(o / b for o, b in zip(w_o, w_b, strict=True))
+    return med(w_o), med(c_o), med(w_b), med(c_b), ratio
 
 
 def bench(path: Path, repeats: int, n_random: int, seed: int) -> str:
@@ -182,12 +208,8 @@ def bench(path: Path, repeats: int, n_random: int, seed: int) -> str:
 
     o_ours, o_bare = _median_time(our_open, repeats), _median_time(bare_open, repeats)
     r_ours, r_bare = random_ours(picks), random_bare(picks)
-    (s_ours, c_ours), (s_bare, c_bare) = (
-        _median_times(seq_ours, repeats),
-        _median_times(seq_bare, repeats),
-    )
+    s_ours, c_ours, s_bare, c_bare, seq_ratio = _paired_times(seq_ours, seq_bare, repeats)
     fps_ours, fps_bare = n / s_ours, n / s_bare
-    seq_ratio = s_ours / s_bare
     lines = [
         f"recording    {path} ({size / 1e9:.2f} GB, {n} frames {res}, {comp})",
         f"medians of {repeats} runs on {os.cpu_count()} CPUs (load average before: "
@@ -198,7 +220,8 @@ def bench(path: Path, repeats: int, n_random: int, seed: int) -> str:
         f"| open | {o_ours * 1e3:.1f} ms | {o_bare * 1e3:.1f} ms | {o_ours / o_bare:.2f} |",
         f"| random access, ms/frame ({n_random} random frames, cold cache) | {r_ours * 1e3:.1f} "
         f"| {r_bare * 1e3:.1f} | {r_ours / r_bare:.2f} |",
-        f"| sequential, frames/s | {fps_ours:.1f} | {fps_bare:.1f} | {seq_ratio:.2f} (time) |",
+        f"| sequential, frames/s | {fps_ours:.1f} | {fps_bare:.1f} | {seq_ratio:.2f} (time, "
+        "median of pairs) |",
         f"| sequential, CPU ms/frame (all threads) | {c_ours / n * 1e3:.2f} "
         f"| {c_bare / n * 1e3:.2f} | {c_ours / c_bare:.2f} |",
         "",
