@@ -235,7 +235,7 @@ class BackgroundParams(StageParams):
         3, min=1, max=10, unit="px", help="boundary: depth-less pixels this close to a blob"
     )
     dropout_fill: bool = param(
-        True,
+        False,
         help="boundary: depth-less regions on a blob's edge join it where their colour is the "
         "blob's rather than the belt's",
     )
