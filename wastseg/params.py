@@ -451,7 +451,7 @@ class RefineParams(StageParams):
         12.0, min=0.0, max=90.0, step=0.5, unit="deg", help="largest angle between the parts' axes"
     )
     join_max_step_mm: float = param(
-        20.0,
+        8.0,
         min=0.0,
         max=500.0,
         step=0.5,
@@ -625,7 +625,6 @@ PAPER_PRESET: Final[dict[str, Any]] = {
     "background.low_height_mm": 8.0,
     "background.edge_refine": False,
     "background.rim_fill": False,
-    "background.dropout_fill": False,
     "slic.depth_weight": 0.0,
     "edges.method": "sobel",
     "edges.normal_edges": False,

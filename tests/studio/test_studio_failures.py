@@ -121,7 +121,15 @@ def test_blame_rows_and_evidence_overlay(scanned) -> None:
 
 def test_tuning_three_trials_offers_a_preset_that_apply_installs(scanned) -> None:
     app = scanned
-    bad = Params().update({"slic.px_per_superpixel": 600})  # huge superpixels: P 0.44
+    # no borderline region ever accepted, huge superpixels, no neck cuts: touching objects
+    # stay merged; any trial with a sane score threshold does far better
+    bad = Params().update(
+        {
+            "slic.px_per_superpixel": 600,
+            "ambiguous.score_threshold": 1.0,
+            "refine.split_necks": False,
+        }
+    )
     app.state.set_params(bad)
     settle(app)
     panel = app.tuning
