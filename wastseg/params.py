@@ -235,7 +235,7 @@ class BackgroundParams(StageParams):
         3, min=1, max=10, unit="px", help="boundary: depth-less pixels this close to a blob"
     )
     dropout_fill: bool = param(
-        True,
+        False,
         help="boundary: depth-less regions on a blob's edge join it where their colour is the "
         "blob's rather than the belt's",
     )
@@ -625,7 +625,6 @@ PAPER_PRESET: Final[dict[str, Any]] = {
     "background.low_height_mm": 8.0,
     "background.edge_refine": False,
     "background.rim_fill": False,
-    "background.dropout_fill": False,
     "slic.depth_weight": 0.0,
     "edges.method": "sobel",
     "edges.normal_edges": False,
