@@ -131,3 +131,49 @@ def test_noise_estimate_known_answer_and_shape_check() -> None:
     assert estimate_noise_mm(d, np.zeros(d.shape, bool)) == 0.0
     with pytest.raises(ValueError, match=r"`mask` \(shape \(6, 39\)\) must have the shape"):
         estimate_noise_mm(d, np.ones((6, 39), bool))
+
+
+def _rough_scene(seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Smoothed depth (mm) with steps, creases, noise and holes, and its sample key."""
+    rng = np.random.default_rng(seed)
+    yy, xx = np.mgrid[0:H, 0:W].astype(np.float32)
+    sm = 1150.0 - 0.4 * np.abs(xx - 30) - 25.0 * (yy > 35) + rng.normal(0, 2.0, (H, W))
+    key = np.zeros((H, W), np.int32)
+    key[4:-4, 4:44] = 1
+    key[4:-4, 44:-4] = 2
+    key[rng.random((H, W)) < 0.03] = -1  # unfilled holes
+    return sm.astype(np.float32), key
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize(
+    "kw",
+    [
+        {},
+        {"thin": False},
+        {"concave_only": False},
+        {"normal_edges": False},
+        {"step_low_mm": 0.5, "normal_angle_deg": 5.0},  # the lowest weak levels allowed
+        {"normal_angle_deg": 8.0, "step_mm": 4.0, "step_low_mm": 2.0},
+    ],
+    ids=["default", "thick", "both-creases", "no-creases", "lowest-weak", "low-levels"],
+)
+def test_one_pass_seeds_equal_the_whole_image_detectors(seed: int, kw: dict) -> None:
+    from wastseg.edges import _creases, _seeds, _step_levels, _steps
+
+    p = EdgeParams(method="step", **kw)
+    sm, key = _rough_scene(seed)
+    sigma = 0.7
+    strong, weak = _steps(sm, key, sigma, p)
+    if p.normal_edges:
+        cs, cw = _creases(sm, key, K.fx, p)
+        strong, weak = strong | cs, weak | cw
+    s2, w2 = _seeds(sm, key, K.fx, p, _step_levels(sigma, p))
+    assert strong.any() and weak.sum() > strong.sum()
+    np.testing.assert_array_equal(s2, strong)
+    np.testing.assert_array_equal(w2, weak)
+    if p.normal_edges:  # creases alone (the sobel method's normal edges)
+        cs, cw = _creases(sm, key, K.fx, p)
+        s3, w3 = _seeds(sm, key, K.fx, p, None)
+        np.testing.assert_array_equal(s3, cs)
+        np.testing.assert_array_equal(w3, cw)

@@ -56,6 +56,9 @@ SOBEL_NOISE_GAIN = float(np.sqrt(12.0) / 8.0)
 NOISE_SAMPLES = 20000
 #: Weak hysteresis level of the crease detector, relative to ``normal_angle_deg``.
 CREASE_LOW = 0.6
+#: A bend is skipped (left 0) below this share of the weak crease level's tangent: far from
+#: the level, so rounding in the arctangent cannot move it across.
+PRUNE_MARGIN = 0.999
 #: Directions (dy, dx) of the 1-D detectors.
 DIRS = np.array([[0, 1], [1, 0], [1, 1], [1, -1]], np.int64)
 
@@ -107,16 +110,13 @@ def depth_edges(
     else:
         sm = _smooth(dmm, mask, p.smooth_px)
         key = np.where(valid, loc, -1).astype(np.int32)  # a sample counts only in its mask
-        strong, weak = _steps(sm, key, sigma * _smoothing_gain(p.smooth_px), p)
-        if p.normal_edges:
-            cs, cw = _creases(sm, key, intrinsics.fx, p)
-            strong |= cs
-            weak |= cw
+        hi, lo = _step_levels(sigma * _smoothing_gain(p.smooth_px), p)
+        strong, weak = _seeds(sm, key, intrinsics.fx, p, (hi, lo))
         e = _hysteresis(strong, weak)
     if p.normal_edges and p.method == "sobel":
         sm = _smooth(dmm, mask, p.smooth_px)
         key = np.where(valid, loc, -1).astype(np.int32)
-        cs, cw = _creases(sm, key, intrinsics.fx, p)
+        cs, cw = _seeds(sm, key, intrinsics.fx, p, None)
         e |= _hysteresis(cs, cw)
     out[crop] = e & mask
     return out
@@ -310,14 +310,54 @@ def _sobel(dmm: np.ndarray, sigma: float, p: EdgeParams) -> np.ndarray:
     return np.hypot(gx, gy) >= thr
 
 
-def _steps(
-    sm: np.ndarray, key: np.ndarray, sigma: float, p: EdgeParams
-) -> tuple[np.ndarray, np.ndarray]:
-    resp = _directional_max(_step_response(sm, key, int(p.step_radius_px)), p.thin)
+def _step_levels(sigma: float, p: EdgeParams) -> tuple[float, float]:
+    """Strong and weak hysteresis levels (mm) of the step detector at noise ``sigma``."""
     noise = p.noise_sigmas * np.sqrt(2.0) * sigma
     hi = max(p.step_mm, noise)
     lo = min(hi, max(p.step_low_mm, 0.5 * noise))
+    return hi, lo
+
+
+def _steps(
+    sm: np.ndarray, key: np.ndarray, sigma: float, p: EdgeParams
+) -> tuple[np.ndarray, np.ndarray]:
+    """Strong and weak step pixels, whole-image passes (the reference :func:`_seeds` keeps)."""
+    resp = _directional_max(_step_response(sm, key, int(p.step_radius_px)), p.thin)
+    hi, lo = _step_levels(sigma, p)
     return resp >= hi, resp >= lo
+
+
+def _seeds(
+    sm: np.ndarray,
+    key: np.ndarray,
+    fx: float,
+    p: EdgeParams,
+    levels: tuple[float, float] | None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Strong and weak hysteresis seeds of the step detector (``levels`` = its (hi, lo) mm;
+    None: no steps) or'ed with the crease detector's (with ``p.normal_edges``), in one pass.
+
+    The same as ``_steps`` | ``_creases`` (``tests/test_edges.py`` pins it): the per-direction
+    responses are computed one row ahead into a three-row ring, so the non-maximum suppression
+    of row y reads rows y - 1 .. y + 1 from cache instead of four full-crop response planes.
+    """
+    s_hi, s_lo = levels if levels is not None else (0.0, 0.0)
+    c_hi = float(p.normal_angle_deg)
+    return _seed_kernel(
+        sm,
+        key,
+        levels is not None,
+        int(p.step_radius_px),
+        float(s_hi),
+        float(s_lo),
+        bool(p.normal_edges),
+        int(p.normal_radius_px),
+        float(fx),
+        bool(p.concave_only),
+        c_hi,
+        CREASE_LOW * c_hi,
+        bool(p.thin),
+    )
 
 
 def _creases(
@@ -386,6 +426,137 @@ def _crease_angle(sm, key, r, fx, concave_only):
                 # atan(gl) - atan(gr) = atan2(gl - gr, 1 + gl gr)
                 out[q, y, x] = np.degrees(abs(np.arctan2(dif, 1.0 + gl * gr)))
     return out
+
+
+@njit(cache=True, nogil=True)
+def _step_row(sm, key, r, y, out):
+    """Row ``y`` of :func:`_step_response` into ``out`` (4, W), which must be zero."""
+    h, w = sm.shape
+    for x in range(w):
+        k = key[y, x]
+        if k <= 0:
+            continue
+        for q in range(4):
+            dy = DIRS[q, 0]
+            dx = DIRS[q, 1]
+            ya, xa = y - 2 * r * dy, x - 2 * r * dx
+            yb, xb = y + 2 * r * dy, x + 2 * r * dx
+            if ya < 0 or yb < 0 or ya >= h or yb >= h or xa < 0 or xb < 0 or xa >= w or xb >= w:
+                continue
+            y1, x1 = y - r * dy, x - r * dx
+            y2, x2 = y + r * dy, x + r * dx
+            if key[ya, xa] != k or key[y1, x1] != k or key[y2, x2] != k or key[yb, xb] != k:
+                continue
+            m2, m1, p1, p2 = sm[ya, xa], sm[y1, x1], sm[y2, x2], sm[yb, xb]
+            v = abs(p1 - m1) - abs(p2 - p1) - abs(m1 - m2)
+            if v > 0:
+                out[q, x] = v
+
+
+@njit(cache=True, nogil=True, fastmath=True)
+def _crease_row(sm, key, r, fx, concave_only, tan_floor, y, out):
+    """Row ``y`` of :func:`_crease_angle` into ``out`` (4, W), which must be zero; a bend
+    certainly below the angle whose tangent is ``tan_floor`` (> 0) is left 0 without its
+    arctangent (it can neither be a seed nor suppress one)."""
+    h, w = sm.shape
+    for x in range(w):
+        k = key[y, x]
+        if k <= 0:
+            continue
+        px_mm = max(sm[y, x], 1.0) / fx
+        for q in range(4):
+            dy = DIRS[q, 0]
+            dx = DIRS[q, 1]
+            ya, xa = y - r * dy, x - r * dx
+            yb, xb = y + r * dy, x + r * dx
+            if ya < 0 or yb < 0 or ya >= h or yb >= h or xa < 0 or xb < 0 or xa >= w or xb >= w:
+                continue
+            if key[ya, xa] != k or key[yb, xb] != k:
+                continue
+            run = r * px_mm * np.sqrt(dy * dy + dx * dx)
+            gl = (sm[y, x] - sm[ya, xa]) / run
+            gr = (sm[yb, xb] - sm[y, x]) / run
+            dif = gl - gr
+            if concave_only and dif <= 0.0:
+                continue
+            den = 1.0 + gl * gr
+            if den > 0.0 and abs(dif) < PRUNE_MARGIN * tan_floor * den:
+                continue
+            out[q, x] = np.degrees(abs(np.arctan2(dif, den)))
+
+
+@njit(cache=True, nogil=True)
+def _ring_max(ring, i0, i1, i2, y, x, h, w, thin, floor):
+    """:func:`_directional_max` at (y, x) from the (3, 4, W) ring of responses whose slots
+    ``i0``, ``i1``, ``i2`` hold rows y - 1, y, y + 1, with responses below ``floor`` taken
+    as 0: when ``floor`` is the weak level (> 0), such a response can neither be a seed
+    nor suppress one, so the seeds are the same."""
+    best = np.float32(0.0)
+    for q in range(4):
+        v = ring[i1, q, x]
+        if v <= best or v < floor:
+            continue
+        if thin:
+            dy = DIRS[q, 0]
+            dx = DIRS[q, 1]
+            xa = x - dx
+            xb = x + dx
+            if 0 <= y - dy and 0 <= xa < w and ring[i0 if dy else i1, q, xa] > v:
+                continue
+            if y + dy < h and 0 <= xb < w and ring[i2 if dy else i1, q, xb] >= v:
+                continue
+        best = v
+    return best
+
+
+@njit(cache=True, nogil=True)
+def _seed_kernel(
+    sm, key, steps, r_step, s_hi, s_lo, creases, r_norm, fx, concave_only, c_hi, c_lo, thin
+):  # fmt: skip
+    """Strong and weak seeds of :func:`_seeds` in one pass over the rows."""
+    h, w = sm.shape
+    strong = np.zeros((h, w), np.bool_)
+    weak = np.zeros((h, w), np.bool_)
+    sring = np.zeros((3, 4, w), np.float32)
+    cring = np.zeros((3, 4, w), np.float32)
+    zero = np.float32(0.0)
+    # responses below the weak level only matter when that level is <= 0
+    s_floor = s_lo if s_lo > 0 else -np.inf
+    c_floor = c_lo if c_lo > 0 else -np.inf
+    tan_floor = np.tan(np.radians(c_lo)) if 0 < c_lo < 90 else 0.0
+    # a pixel outside every mask has no response: its seeds are these
+    s0 = (steps and zero >= s_hi) or (creases and zero >= c_hi)
+    w0 = (steps and zero >= s_lo) or (creases and zero >= c_lo)
+    for y in range(-1, h):
+        ny = y + 1  # compute row y + 1 (its slot held row y - 2, no longer read)
+        if ny < h:
+            if steps:
+                sring[ny % 3] = 0.0
+                _step_row(sm, key, r_step, ny, sring[ny % 3])
+            if creases:
+                cring[ny % 3] = 0.0
+                _crease_row(sm, key, r_norm, fx, concave_only, tan_floor, ny, cring[ny % 3])
+        if y < 0:
+            continue
+        i0, i1, i2 = (y + 2) % 3, y % 3, (y + 1) % 3
+        for x in range(w):
+            if key[y, x] <= 0:
+                strong[y, x] = s0
+                weak[y, x] = w0
+                continue
+            s = False
+            wk = False
+            if steps:
+                v = _ring_max(sring, i0, i1, i2, y, x, h, w, thin, s_floor)
+                s = v >= s_hi
+                wk = v >= s_lo
+            if creases:
+                a = _ring_max(cring, i0, i1, i2, y, x, h, w, thin, c_floor)
+                s = s or a >= c_hi
+                wk = wk or a >= c_lo
+            strong[y, x] = s
+            weak[y, x] = wk
+    return strong, weak
 
 
 @njit(cache=True, nogil=True)
