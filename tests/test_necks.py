@@ -138,3 +138,25 @@ def test_label_stats_known_answer() -> None:
     assert boxes[1].tolist() == [0, 0, 0, 0] and m[1, 0] == 0
     ys, xs = np.nonzero(lab == 3)
     assert m[3].tolist() == [6, xs.sum(), ys.sum(), (xs**2).sum(), (xs * ys).sum(), (ys**2).sum()]
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_label_stats_equal_per_pixel_sums_on_random_runs(seed: int) -> None:
+    from wastseg.labels import label_stats
+
+    rng = np.random.default_rng(seed)
+    # blocky labels (long runs) with speckle (runs of 1), negative ids skipped, full size
+    lab = np.repeat(rng.integers(-1, 9, (480, 40)), 16, axis=1).astype(np.int32)
+    speck = rng.random(lab.shape) < 0.05
+    lab[speck] = rng.integers(0, 12, speck.sum())
+    lab[:, -1] = 11  # a run ending on the last column
+    boxes, m = label_stats(lab)
+    assert boxes.shape == (12, 4)
+    for v in range(12):
+        ys, xs = np.nonzero(lab == v)
+        xs, ys = xs.astype(np.float64), ys.astype(np.float64)
+        want = [xs.size, xs.sum(), ys.sum(), (xs * xs).sum(), (xs * ys).sum(), (ys * ys).sum()]
+        assert m[v].tolist() == want
+        if xs.size:
+            box = [ys.min(), ys.max() + 1, xs.min(), xs.max() + 1]
+            assert boxes[v].tolist() == box

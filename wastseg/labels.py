@@ -82,30 +82,43 @@ def label_stats(labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 @njit(cache=True, nogil=True)
 def _label_stats(lab, n):
+    """One pass over runs of equal labels along the rows; a run adds its pixel count and its
+    sums of x, y, x^2, x y, y^2 in closed form. Every sum is an integer below 2**53, so the
+    float64 totals are exact and equal to adding pixel by pixel."""
     h, w = lab.shape
     boxes = np.zeros((n + 1, 4), np.int64)
     boxes[:, 0] = h
     boxes[:, 2] = w
     m = np.zeros((n + 1, 6), np.float64)
     for y in range(h):
-        for x in range(w):
+        x = 0
+        while x < w:
             v = lab[y, x]
-            if v < 0:
-                continue
-            if y < boxes[v, 0]:
-                boxes[v, 0] = y
-            if y + 1 > boxes[v, 1]:
-                boxes[v, 1] = y + 1
-            if x < boxes[v, 2]:
-                boxes[v, 2] = x
-            if x + 1 > boxes[v, 3]:
-                boxes[v, 3] = x + 1
-            m[v, 0] += 1.0
-            m[v, 1] += x
-            m[v, 2] += y
-            m[v, 3] += x * x
-            m[v, 4] += x * y
-            m[v, 5] += y * y
+            e = x + 1
+            while e < w and lab[y, e] == v:
+                e += 1
+            if v >= 0:
+                if y < boxes[v, 0]:
+                    boxes[v, 0] = y
+                if y + 1 > boxes[v, 1]:
+                    boxes[v, 1] = y + 1
+                if x < boxes[v, 2]:
+                    boxes[v, 2] = x
+                if e > boxes[v, 3]:
+                    boxes[v, 3] = e
+                cnt = np.int64(e - x)
+                sx = (np.int64(x) + e - 1) * cnt // 2
+                a = np.int64(x) - 1  # sum of k^2 for k = x .. e-1: S(e-1) - S(x-1)
+                b = np.int64(e) - 1
+                sxx = b * (b + 1) * (2 * b + 1) // 6 - a * (a + 1) * (2 * a + 1) // 6
+                yy = np.int64(y)
+                m[v, 0] += cnt
+                m[v, 1] += sx
+                m[v, 2] += yy * cnt
+                m[v, 3] += sxx
+                m[v, 4] += yy * sx
+                m[v, 5] += yy * yy * cnt
+            x = e
     for v in range(n + 1):
         if m[v, 0] == 0:
             boxes[v, 0] = 0
