@@ -138,3 +138,29 @@ def test_rim_closing_reaches_the_contour_without_swallowing() -> None:
     assert rim.accepted and full.accepted and rim.expansions == full.expansions == 1
     assert len(rim.superpixels) < len(full.superpixels) and rim.score > full.score
     assert set(rim.initial) < set(rim.superpixels) < set(full.superpixels)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_effective_parts_match_scipy_components(seed: int) -> None:
+    import scipy.sparse as sps
+    from scipy.sparse.csgraph import connected_components
+
+    from wastseg.ambiguous import _parts
+
+    rng = np.random.default_rng(seed)
+    n = 300
+    a = sps.random(n, n, density=0.006, random_state=seed, format="csr")
+    a = ((a + a.T) > 0).astype(np.int8).tocsr()
+    a.sort_indices()
+    nodes = np.sort(rng.choice(n, 220, replace=False))  # the local mask
+    in_mask = np.zeros(n, bool)
+    in_mask[nodes] = True
+    removed = rng.random(n) < 0.2
+    keep = np.flatnonzero(in_mask & ~removed)
+    _, comp = connected_components(a[keep][:, keep], directed=False)
+    sizes = np.bincount(comp)
+    assert (sizes == 1).any() and (sizes >= 4).any()  # isolated nodes and real parts
+    indptr, indices = a.indptr.astype(np.int64), a.indices.astype(np.int64)
+    for min_sp in (1, 2, 4):
+        want = int((sizes >= min_sp).sum())
+        assert _parts(indptr, indices, nodes, removed, in_mask, min_sp) == want

@@ -393,15 +393,19 @@ def _paint(spl, cand, amb, body, out_cand, out_amb, out_body):
 
 @njit(cache=True, nogil=True)
 def _parts(indptr, indices, nodes, removed, in_mask, min_sp):
-    """Effective parts: components of ``in_mask & ~removed`` (only ``nodes`` are visited)
-    with at least ``min_sp`` nodes."""
-    seen = np.zeros(in_mask.shape[0], np.bool_)
+    """Effective parts: components of ``in_mask & ~removed`` with at least ``min_sp`` nodes;
+    ``in_mask`` is True only at ``nodes`` (the local mask's superpixels)."""
+    # one state byte per node (0 open, 1 closed or seen): one load per edge instead of three
+    state = np.ones(in_mask.shape[0], np.uint8)
+    for s in nodes:
+        if in_mask[s] and not removed[s]:
+            state[s] = 0
     stack = np.empty(nodes.shape[0], np.int64)
     out = 0
     for s in nodes:
-        if removed[s] or seen[s] or not in_mask[s]:
+        if state[s]:
             continue
-        seen[s] = True
+        state[s] = 1
         stack[0] = s
         top = 1
         size = 0
@@ -411,8 +415,8 @@ def _parts(indptr, indices, nodes, removed, in_mask, min_sp):
             size += 1
             for e in range(indptr[v], indptr[v + 1]):
                 u = indices[e]
-                if in_mask[u] and not removed[u] and not seen[u]:
-                    seen[u] = True
+                if state[u] == 0:
+                    state[u] = 1
                     stack[top] = u
                     top += 1
         if size >= min_sp:

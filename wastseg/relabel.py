@@ -122,7 +122,7 @@ def relabel(
     out[ys, xs] = amb.sp_body[nearest]
     if inner_edges is not None and p.new_body_px > 0:
         edges = np.asarray(inner_edges, bool)[crop]
-        _new_bodies(out, amb.ambiguous[crop], edges, amb.bodies[crop] > 0, amb.n_bodies, p)
+        _new_bodies(out, amb.ambiguous[crop], edges, amb.bodies[crop], amb.n_bodies, p)
     return labels
 
 
@@ -134,15 +134,24 @@ def _new_bodies(
     n_bodies: int,
     p: RelabelParams,
 ) -> None:
-    """Large edge-bounded pieces of the ambiguous set become objects of their own (in place)."""
+    """Large edge-bounded pieces of the ambiguous set become objects of their own (in place).
+
+    ``bodies`` holds the body labels (0 elsewhere). Pieces are cut from ``ambiguous``, so
+    with fewer ambiguous pixels than ``p.new_body_px``, or no piece that large, nothing
+    changes and the body test is not computed.
+    """
+    if np.count_nonzero(ambiguous) < p.new_body_px:
+        return
     cut = ambiguous & ~cv2.dilate(edges.view(np.uint8), np.ones((3, 3), np.uint8)).view(bool)
     n, pieces = cv2.connectedComponents(cut.view(np.uint8), connectivity=4)
     if n <= 1:
         return
     size = np.bincount(pieces.ravel(), minlength=n)
     size[0] = 0
+    if not (size >= p.new_body_px).any():
+        return
     # a piece that touches a body is that body's margin, not an object of its own
-    near_body = cv2.dilate(bodies.view(np.uint8), CROSS).view(bool)
+    near_body = cv2.dilate((bodies > 0).view(np.uint8), CROSS).view(bool)
     size[pieces[near_body]] = 0
     big = np.flatnonzero(size >= p.new_body_px)
     if big.size == 0:
