@@ -6,7 +6,7 @@ compress as real ones do). Reports medians over ``--repeats`` runs of:
 
 - open: ``open_recording`` vs ``mcap``'s ``make_reader(...).get_summary()``;
 - random access: ``rec[i]`` at random indices (cold cache: a fresh recording per repeat) vs
-  ``iter_messages(topics, start_time=t, end_time=t + 1)`` of the same frame's messages;
+  ``iter_messages(topics, starting_at=t, ending_before=t + 1)`` of the same frame's messages;
 - sequential: ``rec.frames()`` over the whole file, every frame's colour and depth decoded and
   touched, vs ``iter_messages(topics)`` (bare: no image decoding), in frames per second. The
   two alternate run by run, and the time ratio is the median of each pair's ratio, so that a
@@ -189,7 +189,9 @@ def bench(path: Path, repeats: int, n_random: int, seed: int) -> str:
                 t = time.perf_counter()
                 for i in idx:
                     ti = int(times[i])
-                    for _ in reader.iter_messages(topics=topics, start_time=ti, end_time=ti + 1):
+                    for _ in reader.iter_messages(
+                        topics=topics, starting_at=ti, ending_before=ti + 1
+                    ):
                         pass
                 out.append((time.perf_counter() - t) / len(idx))
         return statistics.median(out)
