@@ -177,3 +177,18 @@ def test_one_pass_seeds_equal_the_whole_image_detectors(seed: int, kw: dict) -> 
         s3, w3 = _seeds(sm, key, K.fx, p, None)
         np.testing.assert_array_equal(s3, cs)
         np.testing.assert_array_equal(w3, cw)
+
+
+def test_noise_samples_equal_the_numpy_second_differences() -> None:
+    from wastseg.edges import _second_differences
+
+    rng = np.random.default_rng(5)
+    d = (1.1 + 0.01 * rng.standard_normal((41, 57))).astype(np.float32)
+    d[rng.random(d.shape) < 0.1] = 0.0
+    mask = rng.random(d.shape) < 0.8
+    e, m = d[::2], mask[::2]
+    ok = m[:, 1:-1] & (e[:, :-2] > 0) & (e[:, 1:-1] > 0) & (e[:, 2:] > 0)
+    want = (e[:, :-2] - 2 * e[:, 1:-1] + e[:, 2:])[ok] * 1000.0
+    got = _second_differences(d, mask, np.float32(1000.0))
+    assert got.dtype == want.dtype == np.float32 and got.size > 100
+    np.testing.assert_array_equal(got, want)

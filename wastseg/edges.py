@@ -252,12 +252,12 @@ def estimate_noise_mm(depth: np.ndarray, mask: np.ndarray) -> float:
             f"`mask` (shape {np.shape(mask)}) must have the shape of the 2-D `depth` "
             f"(shape {np.shape(depth)})"
         )
-    d = np.asarray(depth, np.float32)[::2]  # every other row: as good, half the cost
-    mask = np.asarray(mask)[::2]
-    ok = mask[:, 1:-1] & (d[:, :-2] > 0) & (d[:, 1:-1] > 0) & (d[:, 2:] > 0)
-    if ok.sum() < 16:
+    # every other row: as good, half the cost
+    second = _second_differences(
+        np.asarray(depth, np.float32), np.asarray(mask, bool), np.float32(MM_PER_M)
+    )
+    if second.size < 16:
         return 0.0
-    second = (d[:, :-2] - 2 * d[:, 1:-1] + d[:, 2:])[ok] * MM_PER_M
     if second.size > NOISE_SAMPLES:  # a regular subsample is as good and 5x cheaper
         second = second[:: second.size // NOISE_SAMPLES]
     mad = np.median(np.abs(second - np.median(second)))
@@ -284,6 +284,27 @@ def _validate(
             f"({intrinsics.height}x{intrinsics.width})"
         )
     return depth.astype(np.float32, copy=False), local.astype(np.int32, copy=False)
+
+
+@njit(cache=True, nogil=True)
+def _second_differences(d, mask, scale):
+    """``(d(x-1) - 2 d(x) + d(x+1)) * scale`` (float32, as numpy computes it) on every other
+    row, at pixels of ``mask`` whose three samples are > 0, in raster order."""
+    h, w = d.shape
+    two = np.float32(2.0)
+    n = 0
+    for y in range(0, h, 2):
+        for x in range(1, w - 1):
+            if mask[y, x] and d[y, x - 1] > 0 and d[y, x] > 0 and d[y, x + 1] > 0:
+                n += 1
+    out = np.empty(n, np.float32)
+    n = 0
+    for y in range(0, h, 2):
+        for x in range(1, w - 1):
+            if mask[y, x] and d[y, x - 1] > 0 and d[y, x] > 0 and d[y, x + 1] > 0:
+                out[n] = (d[y, x - 1] - two * d[y, x] + d[y, x + 1]) * scale
+                n += 1
+    return out
 
 
 def _smooth(dmm: np.ndarray, mask: np.ndarray, sigma: float) -> np.ndarray:
