@@ -48,7 +48,8 @@ def neck_support(inner_edges: np.ndarray, ambiguous: np.ndarray) -> np.ndarray:
     (H, W) bool ndarray
     """
     k = 2 * SUPPORT_RADIUS_PX + 1
-    dil = cv2.dilate(np.asarray(inner_edges, np.uint8), np.ones((k, k), np.uint8)) > 0
+    edges = np.ascontiguousarray(inner_edges, bool).view(np.uint8)  # 0/1: no copy
+    dil = cv2.dilate(edges, np.ones((k, k), np.uint8)).view(bool)  # a dilated 0/1 is 0/1
     return dil | np.asarray(ambiguous, bool)
 
 

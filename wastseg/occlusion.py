@@ -77,7 +77,7 @@ def join_occluded(labels: np.ndarray, depth_mm: np.ndarray, p: RefineParams) -> 
         If ``depth_mm`` has another shape than ``labels``.
     """
     out = np.asarray(labels).astype(np.int32, copy=True)
-    depth_mm = np.asarray(depth_mm, np.float64)
+    depth_mm = np.asarray(depth_mm)  # read as float64 where sampled (no full-size copy)
     if depth_mm.shape != out.shape:
         raise ValueError(
             f"`depth_mm` (shape {depth_mm.shape}) must have the shape of `labels` "
@@ -149,7 +149,7 @@ def _pixels(part: _Part, labels: np.ndarray, depth_mm: np.ndarray) -> tuple[np.n
     """(xy (n, 2) float64, z (n,) mm with NaN unknown) of a part's pixels."""
     y0, y1, x0, x1 = (int(v) for v in part.box)
     ys, xs = np.nonzero(labels[y0:y1, x0:x1] == part.label)
-    z = depth_mm[ys + y0, xs + x0]
+    z = depth_mm[ys + y0, xs + x0].astype(np.float64)
     xy = np.stack([xs + x0, ys + y0], axis=1).astype(np.float64)
     return xy, np.where(z > 0, z, np.nan)
 
@@ -224,7 +224,7 @@ def _gap(
     frac = np.repeat(steps / gap, len(across))
     surface = za + (zb - za) * frac  # the occluded surface, interpolated
     other = (lab > 0) & (lab != a.label) & (lab != b.label)
-    zg = depth_mm[yi, xi]
+    zg = depth_mm[yi, xi].astype(np.float64)
     above = other & (zg > 0) & (zg <= surface - p.join_min_above_mm)
     if above.mean() < COVERED:
         return None

@@ -361,9 +361,8 @@ def _refine_pass(work: np.ndarray, min_px: int) -> bool:
 @njit(cache=True, nogil=True)
 def _refine_kernel(work, min_px):
     h, w = work.shape
-    piece = np.zeros((h, w), np.int64)
-    stack_y = np.empty(h * w, np.int64)
-    stack_x = np.empty(h * w, np.int64)
+    piece = np.zeros((h, w), np.int32)  # int32 pieces and a flat int32 stack: half the memory
+    stack = np.empty(h * w, np.int32)
     dy = (-1, 1, 0, 0)
     dx = (0, 0, -1, 1)
     sizes = [0]
@@ -376,22 +375,19 @@ def _refine_kernel(work, min_px):
                 continue
             n += 1
             piece[y, x] = n
-            stack_y[0] = y
-            stack_x[0] = x
+            stack[0] = y * w + x
             top = 1
             count = 0
             while top > 0:
                 top -= 1
-                py = stack_y[top]
-                px = stack_x[top]
+                py, px = divmod(stack[top], w)
                 count += 1
                 for q in range(4):
                     ny = py + dy[q]
                     nx = px + dx[q]
                     if 0 <= ny < h and 0 <= nx < w and piece[ny, nx] == 0 and work[ny, nx] == v:
                         piece[ny, nx] = n
-                        stack_y[top] = ny
-                        stack_x[top] = nx
+                        stack[top] = ny * w + nx
                         top += 1
             sizes.append(count)
             owner.append(v)
