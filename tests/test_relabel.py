@@ -132,3 +132,38 @@ def test_consecutive_known_answer() -> None:
 def test_refine_error() -> None:
     with pytest.raises(ValueError, match="`labels` must be a 2-D integer image"):
         refine(np.zeros((4, 4), float), RefineParams())
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 5, 6, 7])
+def test_new_bodies_equal_the_opencv_formulation(seed: int) -> None:
+    """The compiled pieces match connected components, a body dilation and a lookup."""
+    import cv2
+
+    from wastseg.params import RelabelParams
+    from wastseg.relabel import CROSS, _new_bodies
+
+    rng = np.random.default_rng(seed)
+    h, w = 90, 120
+    blobs = cv2.GaussianBlur(rng.random((h, w)).astype(np.float32), (0, 0), 3.0)
+    ambiguous = blobs > np.quantile(blobs, 0.45)
+    edges = rng.random((h, w)) < 0.02
+    bodies = np.where(~ambiguous & (rng.random((h, w)) < 0.3), 3, 0).astype(np.int32)
+    bodies[:, :75] = 0
+    out = np.where(ambiguous, 0, bodies).astype(np.int32)
+    p = RelabelParams(new_body_px=40)
+    # reference: OpenCV components, the body test by dilation, ids in component order
+    cut = ambiguous & ~cv2.dilate(edges.view(np.uint8), np.ones((3, 3), np.uint8)).view(bool)
+    n, pieces = cv2.connectedComponents(cut.view(np.uint8), connectivity=4)
+    size = np.bincount(pieces.ravel(), minlength=n)
+    size[0] = 0
+    size[pieces[cv2.dilate((bodies > 0).view(np.uint8), CROSS).view(bool)]] = 0
+    big = np.flatnonzero(size >= p.new_body_px)
+    want = out.copy()
+    lut = np.zeros(n, np.int32)
+    lut[big] = 5 + np.arange(big.size, dtype=np.int32)
+    take = lut[pieces]
+    np.copyto(want, take, where=take > 0)
+    got = out.copy()
+    _new_bodies(got, ambiguous, edges, bodies, 4, p)
+    assert big.size >= 2 and (size[1:] > 0).sum() > big.size  # some pieces kept, some not
+    np.testing.assert_array_equal(got, want)

@@ -136,30 +136,77 @@ def _new_bodies(
 ) -> None:
     """Large edge-bounded pieces of the ambiguous set become objects of their own (in place).
 
-    ``bodies`` holds the body labels (0 elsewhere). Pieces are cut from ``ambiguous``, so
-    with fewer ambiguous pixels than ``p.new_body_px``, or no piece that large, nothing
-    changes and the body test is not computed.
+    A piece is a 4-connected component of the ambiguous pixels away from the (3x3 dilated)
+    edges; it becomes object ``n_bodies + 1 + j`` (j: its rank among the new ones in raster
+    order of first pixels) when it holds ``p.new_body_px`` pixels and no pixel of it is a
+    body pixel or 4-adjacent to one (a piece that touches a body is that body's margin).
+    ``bodies`` holds the body labels (0 elsewhere).
     """
-    if np.count_nonzero(ambiguous) < p.new_body_px:
+    if np.count_nonzero(ambiguous) < p.new_body_px:  # pieces are cut from the ambiguous set
         return
-    cut = ambiguous & ~cv2.dilate(edges.view(np.uint8), np.ones((3, 3), np.uint8)).view(bool)
-    n, pieces = cv2.connectedComponents(cut.view(np.uint8), connectivity=4)
-    if n <= 1:
+    edge = cv2.dilate(edges.view(np.uint8), np.ones((3, 3), np.uint8))
+    _new_body_kernel(
+        out, np.ascontiguousarray(ambiguous), edge, np.ascontiguousarray(bodies),
+        np.int64(n_bodies), np.int64(p.new_body_px),
+    )  # fmt: skip
+
+
+@njit(cache=True, nogil=True)
+def _new_body_kernel(out, ambiguous, edge, bodies, n_bodies, min_px):
+    """Flood the pieces of ``ambiguous & ~edge`` (4-connected, raster order), note their size
+    and whether they touch a body, and label the large free ones in ``out``."""
+    h, w = ambiguous.shape
+    piece = np.zeros((h, w), np.int32)
+    stack = np.empty(h * w, np.int32)
+    dy = (-1, 1, 0, 0)
+    dx = (0, 0, -1, 1)
+    sizes = [0]
+    touch = [False]
+    n = 0
+    for y in range(h):
+        for x in range(w):
+            if piece[y, x] != 0 or not ambiguous[y, x] or edge[y, x] != 0:
+                continue
+            n += 1
+            piece[y, x] = n
+            stack[0] = y * w + x
+            top = 1
+            count = 0
+            near = False
+            while top > 0:
+                top -= 1
+                py, px = divmod(stack[top], w)
+                count += 1
+                if bodies[py, px] > 0:
+                    near = True
+                for q in range(4):
+                    ny = py + dy[q]
+                    nx = px + dx[q]
+                    if ny < 0 or ny >= h or nx < 0 or nx >= w:
+                        continue
+                    if bodies[ny, nx] > 0:
+                        near = True
+                    if piece[ny, nx] == 0 and ambiguous[ny, nx] and edge[ny, nx] == 0:
+                        piece[ny, nx] = n
+                        stack[top] = ny * w + nx
+                        top += 1
+            sizes.append(count)
+            touch.append(near)
+    if n == 0:
         return
-    size = np.bincount(pieces.ravel(), minlength=n)
-    size[0] = 0
-    if not (size >= p.new_body_px).any():
+    new = np.zeros(n + 1, np.int32)
+    k = 0
+    for i in range(1, n + 1):
+        if sizes[i] >= min_px and not touch[i]:
+            k += 1
+            new[i] = n_bodies + k
+    if k == 0:
         return
-    # a piece that touches a body is that body's margin, not an object of its own
-    near_body = cv2.dilate((bodies > 0).view(np.uint8), CROSS).view(bool)
-    size[pieces[near_body]] = 0
-    big = np.flatnonzero(size >= p.new_body_px)
-    if big.size == 0:
-        return
-    new = np.zeros(n, np.int32)
-    new[big] = n_bodies + 1 + np.arange(big.size, dtype=np.int32)
-    take = new[pieces]
-    np.copyto(out, take, where=take > 0)
+    for y in range(h):
+        for x in range(w):
+            i = piece[y, x]
+            if i != 0 and new[i] != 0:
+                out[y, x] = new[i]
 
 
 def refine(
