@@ -15,7 +15,9 @@ from __future__ import annotations
 
 import argparse
 import ipaddress
+import os
 import sys
+import threading
 import time
 import warnings
 from pathlib import Path
@@ -177,8 +179,24 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         pass
     finally:
+        # Every edit is already journaled (fsync) before it is acknowledged, so a stop that
+        # hangs (a worker thread inside a long compiled call) loses nothing by being cut short.
+        watchdog = threading.Timer(STOP_GRACE_S, _force_exit)
+        watchdog.daemon = True
+        watchdog.start()
         app.stop()
+        watchdog.cancel()
     return 0
+
+
+#: Seconds Ctrl-C waits for a clean stop before the process exits anyway.
+STOP_GRACE_S = 10.0
+
+
+def _force_exit() -> None:
+    print("wastseg-studio: stop took too long; exiting (edits are journaled)", file=sys.stderr)
+    sys.stderr.flush()
+    os._exit(0)
 
 
 if __name__ == "__main__":

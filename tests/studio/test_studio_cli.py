@@ -175,7 +175,11 @@ def test_the_entry_point_serves_the_page_and_stops_on_ctrl_c(
         assert "<html" in page.lower()
     finally:
         proc.send_signal(signal.SIGINT)
-        code = proc.wait(30)
+        try:
+            code = proc.wait(30)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            code = None
         rest = proc.stderr.read()
-    assert code == 0, rest
+    assert code == 0, f"exit code {code} after Ctrl-C; stderr: {rest[-3000:]}"
     assert "Traceback" not in rest
