@@ -26,6 +26,7 @@ import numpy as np
 from numba import njit
 
 from wastseg.ambiguous import Ambiguity, components
+from wastseg.labels import consecutive
 from wastseg.necks import split_necks
 from wastseg.occlusion import join_occluded
 from wastseg.params import RefineParams, RelabelParams
@@ -266,54 +267,7 @@ def refine(
     return consecutive(out)
 
 
-def consecutive(labels: np.ndarray) -> np.ndarray:
-    """Renumber nonzero labels 1..N in order of first appearance (raster order); 0 stays 0.
-
-    Parameters
-    ----------
-    labels : (H, W) integer ndarray
-
-    Returns
-    -------
-    (H, W) int32 ndarray
-    """
-    flat = labels.ravel()
-    if flat.dtype.kind in "iu" and flat.size:
-        top = int(flat.max())
-        if top <= 0:
-            return labels.astype(np.int32)
-        if top <= 4 * flat.size:  # one raster pass through a lookup table (no sort)
-            return _first_seen(flat, np.zeros(top + 1, np.int32)).reshape(labels.shape)
-    nz = flat > 0
-    if not nz.any():
-        return labels.astype(np.int32)
-    values, first = np.unique(flat[nz], return_index=True)
-    rank = np.empty(values.size, np.int32)
-    rank[np.argsort(first, kind="stable")] = np.arange(1, values.size + 1, dtype=np.int32)
-    out = np.zeros(flat.shape, np.int32)
-    out[nz] = rank[np.searchsorted(values, flat[nz])]
-    return out.reshape(labels.shape)
-
-
 # -- internals ------------------------------------------------------------------------------
-
-
-@njit(cache=True, nogil=True)
-def _first_seen(flat, rank):
-    """Labels > 0 of ``flat`` renumbered 1..N in order of first appearance; ``rank`` is a
-    zeroed int32 table indexed by label."""
-    out = np.zeros(flat.size, np.int32)
-    n = 0
-    for i in range(flat.size):
-        v = flat[i]
-        if v > 0:
-            r = rank[v]
-            if r == 0:
-                n += 1
-                rank[v] = n
-                r = n
-            out[i] = r
-    return out
 
 
 def _candidates(

@@ -24,6 +24,8 @@ import cv2
 import numpy as np
 from numba import njit
 
+from wastseg.labels import consecutive
+
 #: Gaussian smoothing of the colour image before the per-pixel comparison (px).
 SMOOTH_SIGMA_PX: Final = 1.5
 #: Margin (px) of the crop that is smoothed round a region: more than the radius of OpenCV's
@@ -94,7 +96,7 @@ def fill_dropouts(
         if len(on_blob) >= MIN_SAMPLES and len(on_belt) >= MIN_SAMPLES:
             looked.append((touch_hi[c], (y0, y1, x0, x1), region, on_blob, on_belt))
     if not looked:
-        return _raster_order(out)
+        return consecutive(out)
     # The smoothed colour of the regions' crops only: blurred with a margin wider than the
     # kernel's radius, so every crop pixel has its whole-image value (LAB is per pixel);
     # uint8 LAB, which the kernels read as float32.
@@ -119,7 +121,7 @@ def fill_dropouts(
         attached[pieces[blob]] = True
         take &= attached[pieces]
         sub[take] = blob_id
-    return _raster_order(out)
+    return consecutive(out)
 
 
 @njit(cache=True, nogil=True)
@@ -289,23 +291,3 @@ def _region_stats(comp, n, labels):
         box[c, 2] = x1[c] - x0[c] + 1
         box[c, 3] = y1[c] - y0[c] + 1
     return area, box, lo, hi
-
-
-@njit(cache=True, nogil=True)
-def _raster_order(labels):
-    """Renumber 1..N in raster order of each label's first pixel (an added pixel can come
-    before its blob's old first pixel); a new int32 image."""
-    h, w = labels.shape
-    lut = np.zeros(labels.max() + 1, np.int32)
-    k = 0
-    for y in range(h):
-        for x in range(w):
-            v = labels[y, x]
-            if v > 0 and lut[v] == 0:
-                k += 1
-                lut[v] = k
-    out = np.empty((h, w), np.int32)
-    for y in range(h):
-        for x in range(w):
-            out[y, x] = lut[labels[y, x]]
-    return out
