@@ -159,21 +159,23 @@ def _rough_scene(seed: int) -> tuple[np.ndarray, np.ndarray]:
     ids=["default", "thick", "both-creases", "no-creases", "lowest-weak", "low-levels"],
 )
 def test_one_pass_seeds_equal_the_whole_image_detectors(seed: int, kw: dict) -> None:
-    from wastseg.edges import _creases, _seeds, _step_levels, _steps
+    from edges_reference import creases, steps
+
+    from wastseg.edges import _seeds, _step_levels
 
     p = EdgeParams(method="step", **kw)
     sm, key = _rough_scene(seed)
     sigma = 0.7
-    strong, weak = _steps(sm, key, sigma, p)
+    strong, weak = steps(sm, key, sigma, p)
     if p.normal_edges:
-        cs, cw = _creases(sm, key, K.fx, p)
+        cs, cw = creases(sm, key, K.fx, p)
         strong, weak = strong | cs, weak | cw
     s2, w2 = _seeds(sm, key, K.fx, p, _step_levels(sigma, p))
     assert strong.any() and weak.sum() > strong.sum()
     np.testing.assert_array_equal(s2, strong)
     np.testing.assert_array_equal(w2, weak)
     if p.normal_edges:  # creases alone (the sobel method's normal edges)
-        cs, cw = _creases(sm, key, K.fx, p)
+        cs, cw = creases(sm, key, K.fx, p)
         s3, w3 = _seeds(sm, key, K.fx, p, None)
         np.testing.assert_array_equal(s3, cs)
         np.testing.assert_array_equal(w3, cw)

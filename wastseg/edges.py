@@ -339,15 +339,6 @@ def _step_levels(sigma: float, p: EdgeParams) -> tuple[float, float]:
     return hi, lo
 
 
-def _steps(
-    sm: np.ndarray, key: np.ndarray, sigma: float, p: EdgeParams
-) -> tuple[np.ndarray, np.ndarray]:
-    """Strong and weak step pixels, whole-image passes (the reference :func:`_seeds` keeps)."""
-    resp = _directional_max(_step_response(sm, key, int(p.step_radius_px)), p.thin)
-    hi, lo = _step_levels(sigma, p)
-    return resp >= hi, resp >= lo
-
-
 def _seeds(
     sm: np.ndarray,
     key: np.ndarray,
@@ -358,7 +349,8 @@ def _seeds(
     """Strong and weak hysteresis seeds of the step detector (``levels`` = its (hi, lo) mm;
     None: no steps) or'ed with the crease detector's (with ``p.normal_edges``), in one pass.
 
-    The same as ``_steps`` | ``_creases`` (``tests/test_edges.py`` pins it): the per-direction
+    The same as the whole-image detectors of ``tests/edges_reference.py`` (which
+    ``tests/test_edges.py`` pins it to): the per-direction
     responses are computed one row ahead into a three-row ring, so the non-maximum suppression
     of row y reads rows y - 1 .. y + 1 from cache instead of four full-crop response planes.
     """
@@ -381,77 +373,11 @@ def _seeds(
     )
 
 
-def _creases(
-    sm: np.ndarray, key: np.ndarray, fx: float, p: EdgeParams
-) -> tuple[np.ndarray, np.ndarray]:
-    bend = _crease_angle(sm, key, int(p.normal_radius_px), float(fx), bool(p.concave_only))
-    ang = _directional_max(bend, p.thin)
-    return ang >= p.normal_angle_deg, ang >= CREASE_LOW * p.normal_angle_deg
-
-
-@njit(cache=True, nogil=True)
-def _step_response(sm, key, r):
-    """Per direction: |d(+r) - d(-r)| - |d(+2r) - d(+r)| - |d(-r) - d(-2r)|, all four
-    samples in one mask."""
-    h, w = sm.shape
-    out = np.zeros((4, h, w), np.float32)
-    for y in range(h):
-        for x in range(w):
-            k = key[y, x]
-            if k <= 0:
-                continue
-            for q in range(4):
-                dy = DIRS[q, 0]
-                dx = DIRS[q, 1]
-                ya, xa = y - 2 * r * dy, x - 2 * r * dx
-                yb, xb = y + 2 * r * dy, x + 2 * r * dx
-                if ya < 0 or yb < 0 or ya >= h or yb >= h or xa < 0 or xb < 0 or xa >= w or xb >= w:
-                    continue
-                y1, x1 = y - r * dy, x - r * dx
-                y2, x2 = y + r * dy, x + r * dx
-                if key[ya, xa] != k or key[y1, x1] != k or key[y2, x2] != k or key[yb, xb] != k:
-                    continue
-                m2, m1, p1, p2 = sm[ya, xa], sm[y1, x1], sm[y2, x2], sm[yb, xb]
-                v = abs(p1 - m1) - abs(p2 - p1) - abs(m1 - m2)
-                if v > 0:
-                    out[q, y, x] = v
-    return out
-
-
-@njit(cache=True, nogil=True, fastmath=True)
-def _crease_angle(sm, key, r, fx, concave_only):
-    """Per direction: the bend atan(g_left) - atan(g_right) in degrees (> 0: a valley)."""
-    h, w = sm.shape
-    out = np.zeros((4, h, w), np.float32)
-    for y in range(h):
-        for x in range(w):
-            k = key[y, x]
-            if k <= 0:
-                continue
-            px_mm = max(sm[y, x], 1.0) / fx
-            for q in range(4):
-                dy = DIRS[q, 0]
-                dx = DIRS[q, 1]
-                ya, xa = y - r * dy, x - r * dx
-                yb, xb = y + r * dy, x + r * dx
-                if ya < 0 or yb < 0 or ya >= h or yb >= h or xa < 0 or xb < 0 or xa >= w or xb >= w:
-                    continue
-                if key[ya, xa] != k or key[yb, xb] != k:
-                    continue
-                run = r * px_mm * np.sqrt(dy * dy + dx * dx)
-                gl = (sm[y, x] - sm[ya, xa]) / run
-                gr = (sm[yb, xb] - sm[y, x]) / run
-                dif = gl - gr
-                if concave_only and dif <= 0.0:
-                    continue
-                # atan(gl) - atan(gr) = atan2(gl - gr, 1 + gl gr)
-                out[q, y, x] = np.degrees(abs(np.arctan2(dif, 1.0 + gl * gr)))
-    return out
-
-
 @njit(cache=True, nogil=True)
 def _step_row(sm, key, r, y, out):
-    """Row ``y`` of :func:`_step_response` into ``out`` (4, W), which must be zero."""
+    """Row ``y`` of the per-direction step response (``tests/edges_reference.py``) into
+    ``out`` (4, W), which must be zero: |d(+r) - d(-r)| - |d(+2r) - d(+r)| - |d(-r) - d(-2r)|,
+    all four samples in one mask."""
     h, w = sm.shape
     for x in range(w):
         k = key[y, x]
@@ -476,7 +402,8 @@ def _step_row(sm, key, r, y, out):
 
 @njit(cache=True, nogil=True, fastmath=True)
 def _crease_row(sm, key, r, fx, concave_only, tan_floor, y, out):
-    """Row ``y`` of :func:`_crease_angle` into ``out`` (4, W), which must be zero; a bend
+    """Row ``y`` of the per-direction bend atan(g_left) - atan(g_right) in degrees (> 0: a
+    valley; ``tests/edges_reference.py``) into ``out`` (4, W), which must be zero; a bend
     certainly below the angle whose tangent is ``tan_floor`` (> 0) is left 0 without its
     arctangent (it can neither be a seed nor suppress one)."""
     h, w = sm.shape
@@ -508,7 +435,8 @@ def _crease_row(sm, key, r, fx, concave_only, tan_floor, y, out):
 
 @njit(cache=True, nogil=True)
 def _ring_max(ring, i0, i1, i2, y, x, h, w, thin, floor):
-    """:func:`_directional_max` at (y, x) from the (3, 4, W) ring of responses whose slots
+    """The max over directions at (y, x), with ``thin`` non-maximum suppression along each
+    direction (>= the previous, > the next pixel), from the (3, 4, W) ring of responses whose slots
     ``i0``, ``i1``, ``i2`` hold rows y - 1, y, y + 1, with responses below ``floor`` taken
     as 0: when ``floor`` is the weak level (> 0), such a response can neither be a seed
     nor suppress one, so the seeds are the same."""
@@ -578,33 +506,6 @@ def _seed_kernel(
             strong[y, x] = s
             weak[y, x] = wk
     return strong, weak
-
-
-@njit(cache=True, nogil=True)
-def _directional_max(resp, thin):
-    """Max over directions; with ``thin``, a response counts only where it is a maximum
-    along its own direction (non-maximum suppression: >= the previous, > the next pixel)."""
-    nd, h, w = resp.shape
-    out = np.zeros((h, w), np.float32)
-    for y in range(h):
-        for x in range(w):
-            best = np.float32(0.0)
-            for q in range(nd):
-                v = resp[q, y, x]
-                if v <= best:
-                    continue
-                if thin:
-                    dy = DIRS[q, 0]
-                    dx = DIRS[q, 1]
-                    ya, xa = y - dy, x - dx
-                    yb, xb = y + dy, x + dx
-                    if 0 <= ya < h and 0 <= xa < w and resp[q, ya, xa] > v:
-                        continue
-                    if 0 <= yb < h and 0 <= xb < w and resp[q, yb, xb] >= v:
-                        continue
-                best = v
-            out[y, x] = best
-    return out
 
 
 def _hysteresis(strong: np.ndarray, weak: np.ndarray) -> np.ndarray:
