@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import ipaddress
 import os
+import signal
 import sys
 import threading
 import time
@@ -172,6 +173,9 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as exc:  # the port is taken, the host cannot be bound
         print(f"{prog}: error: cannot listen on {args.host}:{args.port} ({exc})", file=sys.stderr)
         return 2
+    # "Ctrl-C stops" even when started from a script in the background, which hands the
+    # process SIGINT ignored (and Python then installs no handler of its own).
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     print(f"{prog}: open {app.url} in a browser (Ctrl-C stops)", file=sys.stderr)
     try:
         while True:

@@ -159,16 +159,14 @@ def test_the_entry_point_serves_the_page_and_stops_on_ctrl_c(
     env = {**os.environ, "PYTHONPATH": str(root)}
     cmd = [sys.executable, "-m", "studio", str(small_recording), "--port", str(port),
            "--workdir", str(tmp_path)]  # fmt: skip
-    # A suite started from a script in the background inherits SIGINT ignored (POSIX, for
-    # asynchronous lists without job control), and Python then installs no Ctrl-C handler:
-    # give the child the terminal's default, as a user's shell does.
+    # started with SIGINT ignored, as a script's background job is: Ctrl-C must still stop it
     proc = subprocess.Popen(
         cmd,
         stderr=subprocess.PIPE,
         text=True,
         env=env,
         cwd=tmp_path,
-        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN),
     )
     try:
         line = proc.stderr.readline()
