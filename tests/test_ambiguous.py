@@ -164,3 +164,38 @@ def test_effective_parts_match_scipy_components(seed: int) -> None:
     for min_sp in (1, 2, 4):
         want = int((sizes >= min_sp).sum())
         assert _parts(indptr, indices, nodes, removed, in_mask, min_sp) == want
+
+
+def _stone_on_plank():
+    """A 40 x 50 px stone lying on a larger plank: one local mask, the stone 3 cm higher."""
+    h, w = 90, 130
+    rng = np.random.default_rng(1)
+    rgb = np.clip(110 + rng.normal(0, 3, (h, w, 3)), 0, 255).astype(np.uint8)
+    depth = np.full((h, w), 1.15, np.float32)
+    depth[25:65, 40:90] = 1.12
+    local = np.zeros((h, w), np.int32)
+    local[5:85, 5:125] = 1
+    sp = superpixels(rgb, depth, local, SlicParams(px_per_superpixel=40, depth_weight=2.0))
+    ring = np.zeros((h, w), bool)
+    ring[25:65, 40] = ring[25:65, 89] = ring[25, 40:90] = ring[64, 40:90] = True
+    left, right = ring.copy(), ring.copy()
+    left[:, 58:] = False  # the stone's outline is seen as two arcs with gaps at top and bottom
+    right[:, :72] = False
+    return sp, left | right
+
+
+def test_a_broken_outline_is_evaluated_jointly() -> None:
+    sp, arcs = _stone_on_plank()
+    kw = dict(max_expansions=1, shrink=False, rim_close=False)
+    alone = ambiguous_regions(sp, arcs, AmbiguousParams(**kw, joint=False))
+    assert len(alone.regions) == 2 and not any(r.accepted for r in alone.regions)
+    assert alone.n_bodies == 1
+    both = ambiguous_regions(sp, arcs, AmbiguousParams(**kw))
+    *first, joint = both.regions
+    assert [r.accepted for r in first] == [False, False]  # each arc alone still fails
+    assert joint.accepted and joint.parts == 2 and joint.id == 3
+    assert set(joint.initial) == set(first[0].initial) | set(first[1].initial)
+    assert both.n_bodies == 2
+    stone, plank = both.bodies[45, 65], both.bodies[10, 10]
+    assert stone and plank and stone != plank
+    assert both.borderline.max() == 2  # the joint region has no pixels of its own there

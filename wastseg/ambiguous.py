@@ -230,6 +230,7 @@ def ambiguous_regions(sp: Superpixels, inner_edges: np.ndarray, p: AmbiguousPara
         border = in_mask & sp_border
         comp, k = components(indptr, indices, border)
         accepted = np.zeros(n, bool)
+        rejected: list[np.ndarray] = []
         for c in range(k):
             initial = comp == c
             rec, final = _evaluate(
@@ -249,6 +250,29 @@ def ambiguous_regions(sp: Superpixels, inner_edges: np.ndarray, p: AmbiguousPara
             regions.append(rec)
             sp_cand[initial] = rec.id
             if rec.accepted:
+                accepted |= final
+            else:
+                rejected.append(initial)
+        if p.joint and len(rejected) >= 2:
+            # An outline broken into several regions: each alone leaves one part, together
+            # they may cut the object off (a stone whose rim edge has gaps).
+            initial = np.logical_or.reduce(rejected) & ~accepted
+            rec, final = _evaluate(
+                initial,
+                in_mask,
+                density,
+                sp.area,
+                mask_area,
+                indptr,
+                indices,
+                rim,
+                nodes,
+                p,
+                cid=len(regions) + 1,
+                local=r,
+            )
+            if rec.accepted:
+                regions.append(rec)
                 accepted |= final
         rest = in_mask & ~accepted
         comp, k = components(indptr, indices, rest)

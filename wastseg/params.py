@@ -373,6 +373,10 @@ class AmbiguousParams(StageParams):
     min_edge_px: int = param(
         1, min=1, max=100, unit="px", help="inner-edge pixels that make a borderline superpixel"
     )
+    joint: bool = param(
+        True,
+        help="also evaluate a mask's rejected regions together (an outline broken into pieces)",
+    )
 
 
 @dataclass(frozen=True)
@@ -632,6 +636,7 @@ PAPER_PRESET: Final[dict[str, Any]] = {
     "ambiguous.min_part_superpixels": 7,
     "ambiguous.shrink": False,
     "ambiguous.rim_close": False,
+    "ambiguous.joint": False,
     "relabel.w_depth": 3.0,
     "relabel.new_body_px": 0,
     "refine.split_necks": False,
