@@ -31,11 +31,18 @@ import cv2
 import numpy as np
 from numba import njit
 
-from wastseg.background._boundary import fill_rim, refine_steps
+from wastseg.background._boundary import (
+    _OCCLUDER_PX,
+    EDGE_FAR_PX,
+    SHADOW_SEARCH_PX,
+    fill_rim,
+    refine_steps,
+)
 from wastseg.background._dropouts import fill_dropouts
 from wastseg.background._gmm import GmmModel
 from wastseg.background._plane import PlaneModel, fit_plane
 from wastseg.errors import BackgroundError
+from wastseg.labels import padded_box
 from wastseg.params import BackgroundParams
 from wastseg.types import MM_PER_M, Frame
 
@@ -240,23 +247,30 @@ def _segment(
     hi = np.broadcast_to(hi, height.shape)
     lo = np.broadcast_to(lo, height.shape)
     cand, lab, n = _hysteresis(height, hi, lo)
+    offset = np.zeros(height.shape, np.float32)
     if p.local_refit and n > 1:
-        offset = _local_offset(height, hi, lo, cand, lab, n, p)
-        height = height + offset
-        cand, _, _ = _hysteresis(height, hi, lo)
-    else:
-        offset = np.zeros(height.shape, np.float32)
-    if p.edge_refine:
-        cand = refine_steps(cand, height, p)
-    mask = _fill_holes(cand, height, p.max_hole_px)
-    mask = _bridge_unmodelled(mask, height, frame.depth)
-    if p.open_px > 0:
-        r = p.open_px
-        disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
-        mask = cv2.morphologyEx(mask.view(np.uint8), cv2.MORPH_OPEN, disc).view(bool)  # 0/1
-    labels, n = _label(mask, p.min_area_px)
-    if p.rim_fill and n > 0:
-        labels = fill_rim(labels, height, frame.depth, frame.intrinsics.fx, p)
+        box = _local_offset(height, hi, lo, cand, lab, n, p, offset)
+        if box is not None:  # the offset is 0 elsewhere: only its box changes the height
+            zone = (slice(box[0], box[1]), slice(box[2], box[3]))
+            height[zone] += offset[zone]  # ``height`` is this call's own array
+            cand = _hysteresis_mask(height, hi, lo)
+    # Steps 3-6 look no further than a few px round the candidates: they run on the
+    # candidates' box grown by every step's reach (each step then finds, inside it, the
+    # very box it finds in the whole frame), with its origin on even coordinates so that
+    # OpenCV's 2x2-block component labelling scans it as it scans the frame.
+    box = padded_box(cand, _crop_margin(p))
+    labels = np.zeros(height.shape, np.int32)
+    n = 0
+    if box is not None:
+        y0, x0 = box[0] - box[0] % 2, box[2] - box[2] % 2
+        crop = (slice(y0, box[1]), slice(x0, box[3]))
+        labels[crop], n = _segment_crop(
+            np.ascontiguousarray(cand[crop]),
+            height[crop],
+            frame.depth[crop],
+            frame.intrinsics.fx,
+            p,
+        )
     if p.dropout_fill and n > 0:
         labels = fill_dropouts(
             labels,
@@ -266,7 +280,39 @@ def _segment(
             p.dropout_max_px,
             p.dropout_min_contrast,
         )
-    return Foreground(labels > 0, height.astype(np.float32, copy=False), labels, n, offset)
+    return Foreground(labels > 0, height, labels, n, offset)
+
+
+def _crop_margin(p: BackgroundParams) -> int:
+    """How far (px) outside the candidates steps 3-6 may look: the step test's box, one px of
+    bridged cracks, the opening's disc and the rim fill's box, plus one."""
+    return (
+        max(
+            p.edge_band_px + int(EDGE_FAR_PX) + 4,
+            p.open_px + 2,
+            p.rim_px + SHADOW_SEARCH_PX + _OCCLUDER_PX + 3,
+        )
+        + 1
+    )
+
+
+def _segment_crop(
+    cand: np.ndarray, height: np.ndarray, depth: np.ndarray, fx: float, p: BackgroundParams
+) -> tuple[np.ndarray, int]:
+    """Steps 3-6 on a crop that holds the candidates with :func:`_crop_margin` to spare:
+    the labels of the crop and their number."""
+    if p.edge_refine:
+        cand = refine_steps(cand, height, p)
+    mask = _fill_holes(cand, height, p.max_hole_px)
+    mask = _bridge_unmodelled(mask, height, depth)
+    if p.open_px > 0:
+        r = p.open_px
+        disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+        mask = cv2.morphologyEx(mask.view(np.uint8), cv2.MORPH_OPEN, disc).view(bool)  # 0/1
+    labels, n = _label(mask, p.min_area_px)
+    if p.rim_fill and n > 0:
+        labels = fill_rim(labels, height, depth, fx, p)
+    return labels, n
 
 
 def _hysteresis(
@@ -288,11 +334,11 @@ def _hysteresis(
     n : int
         Number of components plus one (the background's 0).
     """
-    return _hysteresis_kernel(height, hi, lo)
+    return _hysteresis_kernel(height, hi, lo, True)
 
 
 @njit(cache=True, nogil=True)
-def _hysteresis_kernel(height, hi, lo):
+def _hysteresis_kernel(height, hi, lo, numbered):
     # Two passes: classify every pixel into a zero-bordered state image (0 below ``lo``,
     # 1 weak, 2 strong, 3 reached), then flood the weak pixels from every strong pixel not yet
     # reached, in raster order. The border spares the flood its bounds checks (cv2 connected
@@ -307,7 +353,7 @@ def _hysteresis_kernel(height, hi, lo):
             strong = v > hi[y, x]
             state[row + x] = np.uint8(strong) + np.uint8(strong | (v > lo[y, x]))
     cand = np.zeros((h, w), np.bool_)
-    lab = np.zeros((h, w), np.int32)
+    lab = np.zeros((h, w) if numbered else (1, 1), np.int32)  # ``numbered``: fill it
     stack_y = np.empty(h * w, np.int32)
     stack_x = np.empty(h * w, np.int32)
     n = 1
@@ -317,7 +363,8 @@ def _hysteresis_kernel(height, hi, lo):
             if state[row + x] != 2:
                 continue
             state[row + x] = 3
-            lab[y, x] = n
+            if numbered:
+                lab[y, x] = n
             cand[y, x] = True
             stack_y[0] = y
             stack_x[0] = x
@@ -332,13 +379,19 @@ def _hysteresis_kernel(height, hi, lo):
                         s = state[k0 + dx]
                         if s == 1 or s == 2:
                             state[k0 + dx] = 3
-                            lab[qy + dy, qx + dx] = n
+                            if numbered:
+                                lab[qy + dy, qx + dx] = n
                             cand[qy + dy, qx + dx] = True
                             stack_y[top] = qy + dy
                             stack_x[top] = qx + dx
                             top += 1
             n += 1
     return cand, lab, n
+
+
+def _hysteresis_mask(height: np.ndarray, hi: np.ndarray, lo: np.ndarray) -> np.ndarray:
+    """The ``cand`` of :func:`_hysteresis` alone (no component numbers)."""
+    return _hysteresis_kernel(height, hi, lo, False)[0]
 
 
 def _local_offset(
@@ -349,7 +402,8 @@ def _local_offset(
     lab: np.ndarray,
     n: int,
     p: BackgroundParams,
-) -> np.ndarray:
+    out: np.ndarray,
+) -> tuple[int, int, int, int] | None:
     """Offset (mm) of the belt re-fitted round each candidate blob from the model's belt.
 
     Every pixel within ``REFIT_GAP_PX + p.refit_ring_px`` of a blob belongs to its nearest
@@ -359,24 +413,39 @@ def _local_offset(
     threshold below it, and evaluated over the zone, clipped to ``p.refit_max_mm``. ``lab``
     (``n`` labels) numbers the blobs of ``cand``. Zones and rings are computed on every
     ``REFIT_STRIDE``-th pixel: the belt is smooth, and this keeps a 640x480 frame within its
-    time budget.
+    time budget; and only on the strided pixels of the candidates' box grown by the zones'
+    reach and a margin (nothing beyond can be in a zone, and the distance transform there is
+    the whole frame's: every source lies inside).
+
+    The offset is written into ``out`` (zeros, the frame's shape) within the returned box
+    ``(y0, y1, x0, x1)``; None (``out`` untouched) when no blob has a ring.
     """
     s = REFIT_STRIDE
     hgt, wid = height.shape
-    not_cand_s = _strided_not(cand, s)
+    reach = np.float32((REFIT_GAP_PX + p.refit_ring_px) / s)
+    gap = np.float32(REFIT_GAP_PX / s)
+    box = padded_box(cand, 0)
+    if box is None:
+        return None
+    margin = int(np.ceil(reach)) + 2  # strided px
+    hs, ws = (hgt + s - 1) // s, (wid + s - 1) // s
+    ys0, ys1 = max(0, box[0] // s - margin), min(hs, (box[1] - 1) // s + 1 + margin)
+    xs0, xs1 = max(0, box[2] // s - margin), min(ws, (box[3] - 1) // s + 1 + margin)
+    not_cand_s = _strided_not(cand, s, ys0, ys1, xs0, xs1)
     if not_cand_s.all():
-        return np.zeros(height.shape, np.float32)
+        return None
     dist, dtl = cv2.distanceTransformWithLabels(
         not_cand_s, cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_CCOMP
     )
-    reach = np.float32((REFIT_GAP_PX + p.refit_ring_px) / s)
-    gap = np.float32(REFIT_GAP_PX / s)
     # nearest[dtl]: the blob whose zone each (strided) pixel is in; ring: belt pixels in it
+    at = (slice(ys0 * s, None), slice(xs0 * s, None))
     nearest, blob, rr, rc, sample, lo_r, hi_r = _ring_samples(
-        dist, dtl, not_cand_s, lab, height, lo, hi, s, gap, reach
+        dist, dtl, not_cand_s, lab[at], height[at], lo[at], hi[at], s, gap, reach
     )
     if len(blob) == 0:
-        return np.zeros(height.shape, np.float32)
+        return None
+    rr += ys0
+    rc += xs0
     u, v = rc * (s / _REFIT_SCALE_PX), rr * (s / _REFIT_SCALE_PX)
     safe = np.maximum(np.bincount(blob, minlength=n), 1)
     cu = np.bincount(blob, u, minlength=n) / safe
@@ -395,20 +464,20 @@ def _local_offset(
     a0 = np.where(ok, coef[:, 1] * (s / _REFIT_SCALE_PX), 0).astype(np.float32)
     b0 = np.where(ok, coef[:, 2] * (s / _REFIT_SCALE_PX), 0).astype(np.float32)
     c0 = np.where(ok, coef[:, 0] - coef[:, 1] * cu - coef[:, 2] * cv, 0).astype(np.float32)
-    return _eval_planes(
-        dist, dtl, nearest, reach, c0, a0, b0, np.float32(p.refit_max_mm), s, hgt, wid
+    _eval_planes(
+        dist, dtl, nearest, reach, c0, a0, b0, np.float32(p.refit_max_mm), s, ys0, xs0, out
     )
+    return ys0 * s, min(ys1 * s, hgt), xs0 * s, min(xs1 * s, wid)
 
 
 @njit(cache=True, nogil=True)
-def _strided_not(cand, s):
-    """uint8 1 where ``cand[::s, ::s]`` is False (the distance transform's sources are 0)."""
-    hs = (cand.shape[0] + s - 1) // s
-    ws = (cand.shape[1] + s - 1) // s
-    out = np.empty((hs, ws), np.uint8)
-    for y in range(hs):
-        for x in range(ws):
-            out[y, x] = 0 if cand[y * s, x * s] else 1
+def _strided_not(cand, s, ys0, ys1, xs0, xs1):
+    """uint8 1 where ``cand[::s, ::s][ys0:ys1, xs0:xs1]`` is False (the distance transform's
+    sources are 0)."""
+    out = np.empty((ys1 - ys0, xs1 - xs0), np.uint8)
+    for y in range(ys0, ys1):
+        for x in range(xs0, xs1):
+            out[y - ys0, x - xs0] = 0 if cand[y * s, x * s] else 1
     return out
 
 
@@ -416,7 +485,8 @@ def _strided_not(cand, s):
 def _ring_samples(dist, dtl, not_cand_s, lab, height, lo, hi, s, gap, reach):
     """The blob of each distance-transform label (``nearest``) and, in raster order of the
     strided ring pixels (in a zone, beyond the gap, height <= the low threshold, NaN never),
-    their blob, strided row and column, sample ``-height`` and the two thresholds."""
+    their blob, strided row and column (of the strided crop ``dist``, whose origin is that of
+    ``lab``, ``height``, ``lo`` and ``hi``), sample ``-height`` and the two thresholds."""
     hs, ws = dist.shape
     nearest = np.zeros(dtl.max() + 1, np.int32)
     for y in range(hs):
@@ -473,27 +543,27 @@ def _fit_planes(
 
 
 @njit(cache=True, nogil=True)
-def _eval_planes(dist, dtl, nearest, reach, c0, a0, b0, lim, s, hgt, wid):
-    """(hgt, wid) float32: ``c0 + a0 x + b0 y`` of the blob of each strided pixel (x, y) in a
-    zone (``dist <= reach``), clipped to +-``lim``, 0 off zone, on its s x s block (what a
-    nearest-neighbour upscale of the strided image gives)."""
+def _eval_planes(dist, dtl, nearest, reach, c0, a0, b0, lim, s, ys0, xs0, out):
+    """Into ``out`` (the frame, float32): ``c0 + a0 x + b0 y`` of the blob of each strided
+    pixel (x, y) in a zone (``dist <= reach``; ``dist`` is the strided crop whose origin is
+    the strided pixel (xs0, ys0)), clipped to +-``lim``, on its s x s block (what a
+    nearest-neighbour upscale of the strided image gives); pixels off zone are not written."""
     hs, ws = dist.shape
-    out = np.zeros((hgt, wid), np.float32)
+    hgt, wid = out.shape
     for y in range(hs):
-        fy = np.float32(y)
+        fy = np.float32(y + ys0)
         for x in range(ws):
             if not dist[y, x] <= reach:
                 continue
             k = nearest[dtl[y, x]]
-            v = c0[k] + a0[k] * np.float32(x) + b0[k] * fy
+            v = c0[k] + a0[k] * np.float32(x + xs0) + b0[k] * fy
             if v < -lim:
                 v = -lim
             elif v > lim:
                 v = lim
-            for yy in range(y * s, min(y * s + s, hgt)):
-                for xx in range(x * s, min(x * s + s, wid)):
+            for yy in range((y + ys0) * s, min((y + ys0) * s + s, hgt)):
+                for xx in range((x + xs0) * s, min((x + xs0) * s + s, wid)):
                     out[yy, xx] = v
-    return out
 
 
 @njit(cache=True, nogil=True)

@@ -1,0 +1,65 @@
+"""Work restricted to crops gives the answers of the same work on the whole frame."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from wastseg.background import fit_gmm, foreground
+from wastseg.background._foreground import _gmm_levels, _hysteresis, _segment_crop
+from wastseg.params import BackgroundParams
+from wastseg.types import MM_PER_M, Frame, Intrinsics
+
+H, W = 120, 160
+K = Intrinsics(570.3, 570.3, (W - 1) / 2, (H - 1) / 2, W, H)
+BELT_M = 1.2
+
+
+def _frame(depth: np.ndarray, i: int) -> Frame:
+    return Frame(np.zeros((H, W, 3), np.uint8), depth.astype(np.float32), K, i, f"crop-{i}")
+
+
+@pytest.fixture(scope="module")
+def model():
+    rng = np.random.default_rng(0)
+    belt = [BELT_M + rng.normal(0, 0.3 / MM_PER_M, (H, W)) for _ in range(20)]
+    return fit_gmm([_frame(d, i) for i, d in enumerate(belt)], BackgroundParams())
+
+
+def _scene(y: int, x: int) -> np.ndarray:
+    """Three boxes with rim dropouts, a projector shadow, a depth-less hole and a 1-px belt
+    gap, the group's top-left corner at (y, x): odd and even offsets, near and far from the
+    border."""
+    rng = np.random.default_rng(y * 1000 + x)
+    depth = BELT_M + rng.normal(0, 0.3 / MM_PER_M, (H, W))
+    depth[y : y + 20, x : x + 18] = 1.04  # casts a 5.5 px shadow: 4 px of it lie
+    depth[y : y + 20, max(x - 4, 0) : x] = 0  # beyond the shadow search of a 3 px crop
+    depth[y + 3 : y + 23, x + 19 : x + 30] = 1.16  # 1 px of belt between the first two
+    depth[y + 26 : y + 30, x + 4 : x + 12] = 1.185  # a low plank
+    depth[y + 5 : y + 9, x + 5 : x + 9] = 0  # a hole
+    depth[y : y + 20, x] = 0  # a rim dropout on the left edge
+    depth[y + 3 : y + 23, x + 29] = 0  # and one on the right
+    return depth.astype(np.float32)
+
+
+@pytest.mark.parametrize("corner", [(1, 1), (2, 3), (5, 5), (40, 61), (87, 127), (90, 128)])
+@pytest.mark.parametrize(
+    "change", [{}, {"projector_side": "left", "rim_px": 6}, {"edge_refine": False, "open_px": 3}]
+)
+def test_steps_3_to_6_on_the_candidates_crop_equal_them_on_the_whole_frame(
+    model, corner, change
+) -> None:
+    p = dataclasses.replace(BackgroundParams(local_refit=False), **change)
+    f = _frame(_scene(*corner), 0)
+    fg = foreground(f, model, p)
+    assert fg.n_local >= 2
+    surface, hi, lo = _gmm_levels(model, p)
+    height = surface - f.depth * np.float32(MM_PER_M)
+    height[f.depth <= 0] = np.nan
+    cand, _, _ = _hysteresis(height, hi, lo)
+    whole, n = _segment_crop(cand, height, f.depth, K.fx, p)
+    assert n == fg.n_local
+    np.testing.assert_array_equal(fg.local_masks, whole)
+    np.testing.assert_array_equal(fg.height_mm, height)
