@@ -25,6 +25,7 @@ from functools import cached_property
 from pathlib import Path
 from typing import Any, Final, Literal
 
+import cv2
 import numpy as np
 
 from wastseg.errors import RecordingError, RecordingWarning
@@ -185,12 +186,11 @@ class Recording:
         ``in_place``: a Foxglove image's ``data`` may be a read-only view of the chunk (valid as
         long as the chunk's bytes are referenced: convert or copy it, do not keep it)."""
         m = self._msgs(cid)
-        topic, t = self._index.channels[cid].topic, int(m.log_time[j])
         try:
             _, _, payload = self._cache.message(int(m.chunk[j]), int(m.offset[j]))
         except ChunkError as exc:
             raise _FrameError(
-                f"{self.path}: {topic} at log time {t}: chunk at offset {exc.offset} {exc.problem}",
+                f"{self.path}: {self._where(cid, j)}: chunk at offset {exc.offset} {exc.problem}",
                 exc,
             ) from None
         if in_place and (viewer := self._in_place(cid)) is not None:
@@ -201,9 +201,13 @@ class Recording:
             return self._decoder(cid)(payload)
         except Exception as exc:  # noqa: BLE001 - protobuf/CDR raise many kinds
             raise RecordingError(
-                f"{self.path}: {topic} at log time {t}: cannot decode the "
+                f"{self.path}: {self._where(cid, j)}: cannot decode the "
                 f"{self._schema_name(cid)} message ({type(exc).__name__}: {_one_line(exc)})"
             ) from None
+
+    def _where(self, cid: int, j: int) -> str:
+        """``<topic> at log time <t>`` of message ``j`` of channel ``cid`` (for errors)."""
+        return f"{self._index.channels[cid].topic} at log time {int(self._msgs(cid).log_time[j])}"
 
     def _schema_name(self, cid: int) -> str:
         s = self._index.schemas.get(self._index.channels[cid].schema_id)
@@ -352,6 +356,8 @@ class Recording:
                 )
             self.intrinsics_source = "default (Intrinsics.default_for; no usable calibration)"
         self.intrinsics: Intrinsics = k
+        #: Whether frames may have other intrinsics than the first calibration's.
+        self._calib_changes = self._calib is not None and len(self._msgs(self._calib)) > 1
 
     def _calibration_at(self, j: int, strict: bool = False) -> Intrinsics:
         """Intrinsics from calibration message ``j`` (fitted to the depth image size)."""
@@ -427,15 +433,14 @@ class Recording:
         return frame
 
     def _load(self, i: int) -> tuple[Frame, list[str]]:
-        d = self._decode(self._depth, int(self._d_idx[i]), in_place=True)
-        c = self._decode(self._color, int(self._c_idx[i]), in_place=True)
+        dj, cj = int(self._d_idx[i]), int(self._c_idx[i])
+        d = self._decode(self._depth, dj, in_place=True)
+        c = self._decode(self._color, cj, in_place=True)
         t = int(self.timestamps_ns[i])
-        d_topic = self._index.channels[self._depth].topic
-        c_topic = self._index.channels[self._color].topic
         try:
             depth = decode_depth(d.data, d.width, d.height, d.step, d.encoding, d.bigendian)
         except ValueError as exc:
-            raise RecordingError(f"{self.path}: {d_topic} at log time {t}: {exc}") from None
+            raise RecordingError(f"{self.path}: {self._where(self._depth, dj)}: {exc}") from None
         try:
             if isinstance(c, M.CompressedImageMsg):
                 rgb = decode_color_compressed(c.data, c.format)
@@ -443,24 +448,31 @@ class Recording:
                 in_place = isinstance(c.data, memoryview)
                 rgb = decode_color_raw(c.data, c.width, c.height, c.step, c.encoding, copy=in_place)
         except ValueError as exc:
-            ct = int(self._msgs(self._color).log_time[self._c_idx[i]])
-            raise RecordingError(f"{self.path}: {c_topic} at log time {ct}: {exc}") from None
+            raise RecordingError(f"{self.path}: {self._where(self._color, cj)}: {exc}") from None
         if rgb.shape[:2] != depth.shape:
+            c_topic = self._index.channels[self._color].topic
+            d_topic = self._index.channels[self._depth].topic
             raise RecordingError(
                 f"{self.path}: frame {i} at log time {t}: colour {c_topic} is "
                 f"{rgb.shape[1]}x{rgb.shape[0]} but depth {d_topic} is "
                 f"{depth.shape[1]}x{depth.shape[0]}"
             )
-        k = self._intrinsics_for(t, depth.shape)
+        k = self.intrinsics
+        if self._calib_changes or k.shape != depth.shape:
+            k = self._intrinsics_for(t, depth.shape)
         notes = []
-        if not depth.max() > 0:  # depth is never negative or NaN (the cheapest check)
-            notes.append(f"{self.path}: {d_topic} at log time {t}: depth image has no valid pixel")
+        # depth is never negative or NaN, so "some pixel > 0" is "some pixel non-zero", which
+        # OpenCV answers from the first non-zero pixel instead of a pass over the whole image
+        if not cv2.hasNonZero(depth):
+            notes.append(
+                f"{self.path}: {self._where(self._depth, dj)}: depth image has no valid pixel"
+            )
         frame = Frame(rgb, depth, k, t, key=f"{self._key_prefix}#{i}")
         return frame, notes
 
     def _intrinsics_for(self, t: int, shape: tuple[int, int]) -> Intrinsics:
         k = self.intrinsics
-        if self._calib is not None and len(self._msgs(self._calib)) > 1:
+        if self._calib_changes:
             cal_t = self._msgs(self._calib).log_time
             j = max(int(np.searchsorted(cal_t, t, side="right")) - 1, 0)
             try:
