@@ -28,6 +28,7 @@ Examples
 --------
 >>> import numpy as np
 >>> from wastseg.params import EdgeParams
+from wastseg.superpixels import nonzero_box
 >>> from wastseg.types import Intrinsics
 >>> depth = np.full((30, 40), 1.15, np.float32); depth[:, 20:] = 1.10  # a 50 mm step
 >>> local = np.zeros((30, 40), np.int32); local[3:27, 3:37] = 1
@@ -42,8 +43,8 @@ import cv2
 import numpy as np
 from numba import njit
 
-from wastseg.labels import padded_box
 from wastseg.params import EdgeParams
+from wastseg.superpixels import nonzero_box
 from wastseg.types import MM_PER_M, Intrinsics
 
 #: Robust std of a normal sample from its median absolute deviation.
@@ -97,7 +98,7 @@ def depth_edges(
     depth, local = _validate(depth, local_masks, intrinsics)
     out = np.zeros(depth.shape, bool)
     pad = 2 * max(p.step_radius_px, p.normal_radius_px) + int(np.ceil(3 * p.smooth_px)) + 1
-    box = padded_box(local > 0, pad)
+    box = nonzero_box(local, pad)
     if box is None:
         return out
     crop = (slice(box[0], box[1]), slice(box[2], box[3]))
@@ -150,10 +151,19 @@ def inner_edges(edges: np.ndarray, local_masks: np.ndarray, p: EdgeParams) -> np
             f"`edges` (shape {edges.shape}) must have the shape of `local_masks` "
             f"(shape {local.shape})"
         )
-    contour = contour_mask(local)
+    out = np.zeros(local.shape, bool)
+    # the local masks' box with a px of background round them (so the box's border is no
+    # contour unless the image's is): all that the contour and its dilation can reach
+    box = nonzero_box(local, 1)
+    if box is None:
+        return out
+    crop = (slice(box[0], box[1]), slice(box[2], box[3]))
+    loc = local[crop]
+    contour = contour_mask(loc)
     k = 2 * p.contour_k + 1
     near = cv2.dilate(contour.view(np.uint8), np.ones((k, k), np.uint8)).view(bool)
-    return edges.astype(bool) & ~near & (local > 0)
+    out[crop] = edges[crop].astype(bool) & ~near & (loc > 0)
+    return out
 
 
 def contour_mask(local_masks: np.ndarray) -> np.ndarray:
@@ -199,17 +209,16 @@ def fill_depth_mm(depth: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.n
     valid : (H, W) bool ndarray
         Pixels that hold a measured or filled value.
     """
-    d = np.ascontiguousarray(depth, np.float32) * np.float32(MM_PER_M)
-    valid = d > 0
-    holes = mask & ~valid
-    if not holes.any():
+    # the per-pixel arithmetic in two compiled passes round the OpenCV blurs; the values
+    # are those of the numpy expressions (``d = depth * 1000``, ``valid = d > 0``, holes
+    # ``mask & ~valid`` taking ``num / den`` where ``den > 1e-3``, all float32)
+    d, valid, vf, n_holes = _mm_valid(np.asarray(depth, np.float32), mask, np.float32(MM_PER_M))
+    if n_holes == 0:
         return d, valid
-    vf = valid.astype(np.float32)
     num = cv2.GaussianBlur(d, (0, 0), 2.0)
     den = cv2.GaussianBlur(vf, (0, 0), 2.0)
-    ok = holes & (den > 1e-3)
-    d[ok] = num[ok] / den[ok]
-    valid = valid | ok
+    if _fill_from_blur(d, valid, mask, num, den) == 0:
+        return d, valid
     remaining = mask & ~valid
     for _ in range(32):
         if not remaining.any():
@@ -222,6 +231,45 @@ def fill_depth_mm(depth: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.n
         valid = valid | take
         remaining = remaining & ~take
     return d, valid
+
+
+@njit(cache=True, nogil=True)
+def _mm_valid(depth, mask, scale):
+    """``d = depth * scale`` (float32), ``valid = d > 0`` (bool and float32 1/0) and the
+    number of ``mask`` pixels without a valid depth."""
+    h, w = depth.shape
+    d = np.empty((h, w), np.float32)
+    valid = np.empty((h, w), np.bool_)
+    vf = np.empty((h, w), np.float32)
+    holes = 0
+    for y in range(h):
+        for x in range(w):
+            v = depth[y, x] * scale
+            ok = v > 0
+            d[y, x] = v
+            valid[y, x] = ok
+            vf[y, x] = np.float32(1.0) if ok else np.float32(0.0)
+            if mask[y, x] and not ok:
+                holes += 1
+    return d, valid, vf, holes
+
+
+@njit(cache=True, nogil=True)
+def _fill_from_blur(d, valid, mask, num, den):
+    """In place: ``mask`` pixels without a valid depth where ``den > 1e-3`` (float32) take
+    ``num / den`` and become valid; returns how many ``mask`` pixels are still not valid."""
+    h, w = d.shape
+    eps = np.float32(1e-3)
+    left = 0
+    for y in range(h):
+        for x in range(w):
+            if mask[y, x] and not valid[y, x]:
+                if den[y, x] > eps:
+                    d[y, x] = num[y, x] / den[y, x]
+                    valid[y, x] = True
+                else:
+                    left += 1
+    return left
 
 
 def estimate_noise_mm(depth: np.ndarray, mask: np.ndarray) -> float:
@@ -311,10 +359,36 @@ def _smooth(dmm: np.ndarray, mask: np.ndarray, sigma: float) -> np.ndarray:
     """Gaussian smoothing normalised inside ``mask`` (the belt never bleeds into an object)."""
     if sigma <= 0:
         return dmm
-    m = mask.astype(np.float32)
-    num = cv2.GaussianBlur(dmm * m, (0, 0), sigma)
+    m, dm = _masked(dmm, mask)
+    num = cv2.GaussianBlur(dm, (0, 0), sigma)
     den = cv2.GaussianBlur(m, (0, 0), sigma)
-    return np.where(mask, num / np.maximum(den, 1e-6), dmm).astype(np.float32)
+    return _normalised(num, den, dmm, mask)
+
+
+@njit(cache=True, nogil=True)
+def _masked(dmm, mask):
+    """``m = mask`` as float32 1/0 and ``dmm * m`` (float32), in one pass."""
+    h, w = dmm.shape
+    m = np.empty((h, w), np.float32)
+    dm = np.empty((h, w), np.float32)
+    for y in range(h):
+        for x in range(w):
+            v = np.float32(1.0) if mask[y, x] else np.float32(0.0)
+            m[y, x] = v
+            dm[y, x] = dmm[y, x] * v
+    return m, dm
+
+
+@njit(cache=True, nogil=True)
+def _normalised(num, den, dmm, mask):
+    """``np.where(mask, num / np.maximum(den, 1e-6), dmm)`` in float32, in one pass."""
+    h, w = dmm.shape
+    out = np.empty((h, w), np.float32)
+    eps = np.float32(1e-6)
+    for y in range(h):
+        for x in range(w):
+            out[y, x] = num[y, x] / max(den[y, x], eps) if mask[y, x] else dmm[y, x]
+    return out
 
 
 def _smoothing_gain(sigma: float) -> float:

@@ -33,6 +33,7 @@ from numba import njit
 
 from wastseg.labels import padded_box
 from wastseg.params import BackgroundParams
+from wastseg.superpixels import nonzero_box
 
 #: Step test: inner height samples this far (px) inside the pixel along the inward normal.
 EDGE_NEAR_PX: Final = 2.0
@@ -172,7 +173,7 @@ def fill_rim(
     """
     n = int(labels.max(initial=0))
     pad = p.rim_px + SHADOW_SEARCH_PX + _OCCLUDER_PX + 2
-    box = padded_box(labels > 0, pad)
+    box = nonzero_box(labels, pad)
     if box is None:
         return labels
     r0, r1, c0, c1 = box
