@@ -167,3 +167,56 @@ def test_new_bodies_equal_the_opencv_formulation(seed: int) -> None:
     _new_bodies(got, ambiguous, edges, bodies, 4, p)
     assert big.size >= 2 and (size[1:] > 0).sum() > big.size  # some pieces kept, some not
     np.testing.assert_array_equal(got, want)
+
+
+def test_a_piece_far_in_depth_from_every_body_becomes_an_object() -> None:
+    # a low stone seen beside a plank: its superpixels are ambiguous, it touches the plank's
+    # body, no edge fences it; depth alone says it is no part of the plank
+    rng = np.random.default_rng(0)
+    rgb = np.clip(110 + rng.normal(0, 3, (H, W, 3)), 0, 255).astype(np.uint8)
+    depth = np.full((H, W), 1.12, np.float32)
+    depth[18:42, 66:90] = 1.15  # 30 mm lower than the plank round it
+    local = np.zeros((H, W), np.int32)
+    local[5:55, 5:95] = 1
+    sp = superpixels(rgb, depth, local, SlicParams(px_per_superpixel=40, depth_weight=2.0))
+    amb = ambiguous_regions(sp, np.zeros((H, W), bool), AmbiguousParams())
+    assert amb.n_bodies == 1
+    low = (sp.depth_mm > 1135.0) & (sp.xy[:, 0] > 60)
+    lut_a, lut_b = np.r_[False, low], np.r_[0, np.where(low, 0, amb.sp_body)]
+    amb2 = dataclasses.replace(
+        amb,
+        sp_ambiguous=low,
+        sp_body=np.where(low, 0, amb.sp_body).astype(np.int32),
+        ambiguous=lut_a[sp.labels],
+        bodies=lut_b[sp.labels].astype(np.int32),
+    )
+    none = np.zeros((H, W), bool)
+    on = relabel(sp, amb2, RelabelParams(new_body_step_mm=10.0), inner_edges=none)
+    assert on.max() == 2 and (on[22:38, 70:86] == 2).all()  # the stone's core, whole
+    assert np.all(on[~lut_a[sp.labels] & (sp.labels > 0)] == 1)  # the plank keeps its own
+    off = relabel(sp, amb2, RelabelParams(new_body_step_mm=0.0), inner_edges=none)
+    assert off.max() == 1
+    deep = relabel(sp, amb2, RelabelParams(new_body_step_mm=40.0), inner_edges=none)
+    assert deep.max() == 1  # 30 mm is not 40
+
+
+def test_a_thin_depth_off_band_is_a_rim_not_an_object() -> None:
+    rng = np.random.default_rng(0)
+    rgb = np.clip(110 + rng.normal(0, 3, (H, W, 3)), 0, 255).astype(np.uint8)
+    depth = np.full((H, W), 1.12, np.float32)
+    depth[10:50, 60:64] = 1.15  # a 4 px band 30 mm off: a smeared step, ~2 thick
+    local = np.zeros((H, W), np.int32)
+    local[5:55, 5:95] = 1
+    sp = superpixels(rgb, depth, local, SlicParams(px_per_superpixel=40, depth_weight=2.0))
+    amb = ambiguous_regions(sp, np.zeros((H, W), bool), AmbiguousParams())
+    band = (sp.xy[:, 0] > 54) & (sp.xy[:, 0] < 70)
+    lut_a, lut_b = np.r_[False, band], np.r_[0, np.where(band, 0, amb.sp_body)]
+    amb2 = dataclasses.replace(
+        amb,
+        sp_ambiguous=band,
+        sp_body=np.where(band, 0, amb.sp_body).astype(np.int32),
+        ambiguous=lut_a[sp.labels],
+        bodies=lut_b[sp.labels].astype(np.int32),
+    )
+    p = RelabelParams(new_body_step_mm=10.0, new_body_px=50)
+    assert relabel(sp, amb2, p, inner_edges=np.zeros((H, W), bool)).max() == 1

@@ -405,6 +405,15 @@ class RelabelParams(StageParams):
         unit="px",
         help="edge-bounded ambiguous pieces this big become objects (0 = off, the paper)",
     )
+    new_body_step_mm: float = param(
+        10.0,
+        min=0.0,
+        max=100.0,
+        step=0.5,
+        unit="mm",
+        help="ambiguous pieces this far in depth from the body they would join become objects "
+        "(0 = off)",
+    )
 
 
 @dataclass(frozen=True)
@@ -639,6 +648,7 @@ PAPER_PRESET: Final[dict[str, Any]] = {
     "ambiguous.joint": False,
     "relabel.w_depth": 3.0,
     "relabel.new_body_px": 0,
+    "relabel.new_body_step_mm": 0.0,
     "refine.split_necks": False,
     "refine.join_occluded": False,
 }

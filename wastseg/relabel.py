@@ -55,7 +55,9 @@ def relabel(
         ambiguous set cut by the (1 px dilated) inner edges that holds at least that many
         pixels and touches no body becomes an object of its own instead of being shared out:
         an object the ambiguous regions swallowed whole (a stone wedged between two bricks)
-        is kept.
+        is kept. With ``p.new_body_step_mm > 0`` too, a compact piece of at least
+        ``new_body_px`` ambiguous pixels whose depth is that far from the superpixel each was
+        given to becomes an object of its own (a stone under a plank, seen beside it).
 
     Returns
     -------
@@ -124,7 +126,50 @@ def relabel(
     if inner_edges is not None and p.new_body_px > 0:
         edges = np.asarray(inner_edges, bool)[crop]
         _new_bodies(out, amb.ambiguous[crop], edges, amb.bodies[crop], amb.n_bodies, p)
+    if p.new_body_step_mm > 0 and p.new_body_px > 0:
+        off = np.abs(dep - sp.depth_mm[nearest]) > p.new_body_step_mm
+        _depth_bodies(out, ys[off], xs[off], p.new_body_px)
     return labels
+
+
+#: A depth-off piece thinner than this (area / outline pixels; a band of width w gives ~w / 2)
+#: is the smeared step along an object's rim, not an object.
+MIN_PIECE_THICKNESS = 2.5
+
+
+def _depth_bodies(out: np.ndarray, ys: np.ndarray, xs: np.ndarray, min_px: int) -> None:
+    """Compact pieces of ambiguous pixels that no candidate body matches in depth become objects
+    of their own (in place).
+
+    ``ys, xs`` are the ambiguous pixels whose depth differs by more than ``new_body_step_mm``
+    from the superpixel they were given to. The mask of them is opened (3 x 3 cross, pixel
+    noise), split into 4-connected pieces, and a piece of at least ``min_px`` pixels that is
+    not a thin band (:data:`MIN_PIECE_THICKNESS`) gets a new label above every label in
+    ``out``, in raster order of the pieces.
+    """
+    if ys.size < min_px:
+        return
+    cross = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
+    mask = np.zeros(out.shape, np.uint8)
+    mask[ys, xs] = 1
+    mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, cross)
+    n, pieces, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=4)
+    new = np.zeros(n, np.int32)
+    nxt = int(out.max()) + 1
+    for j in range(1, n):
+        area = int(stats[j, cv2.CC_STAT_AREA])
+        if area < min_px:
+            continue
+        x, y, w, h = (int(v) for v in stats[j, :4])
+        piece = (pieces[max(y - 1, 0) : y + h + 1, max(x - 1, 0) : x + w + 1] == j).view(np.uint8)
+        outline = area - int(np.count_nonzero(cv2.erode(piece, cross, borderValue=0)))
+        if area / max(outline, 1) < MIN_PIECE_THICKNESS:
+            continue
+        new[j] = nxt
+        nxt += 1
+    if nxt > int(out.max()) + 1:
+        lab = new[pieces]
+        np.copyto(out, lab, where=lab > 0)
 
 
 def _new_bodies(
