@@ -149,13 +149,17 @@ def _depth_bodies(out: np.ndarray, ys: np.ndarray, xs: np.ndarray, min_px: int) 
     """
     if ys.size < min_px:
         return
+    y0, x0 = int(ys.min()), int(xs.min())  # work on the pixels' box only
     cross = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
-    mask = np.zeros(out.shape, np.uint8)
-    mask[ys, xs] = 1
-    mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, cross)
+    mask = np.zeros((int(ys.max()) - y0 + 1, int(xs.max()) - x0 + 1), np.uint8)
+    mask[ys - y0, xs - x0] = 1
+    mask = cv2.morphologyEx(
+        mask, cv2.MORPH_OPEN, cross, borderType=cv2.BORDER_CONSTANT, borderValue=0
+    )
     n, pieces, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=4)
     new = np.zeros(n, np.int32)
-    nxt = int(out.max()) + 1
+    top = int(out.max())
+    nxt = top + 1
     for j in range(1, n):
         area = int(stats[j, cv2.CC_STAT_AREA])
         if area < min_px:
@@ -167,9 +171,10 @@ def _depth_bodies(out: np.ndarray, ys: np.ndarray, xs: np.ndarray, min_px: int) 
             continue
         new[j] = nxt
         nxt += 1
-    if nxt > int(out.max()) + 1:
+    if nxt > top + 1:
         lab = new[pieces]
-        np.copyto(out, lab, where=lab > 0)
+        box = out[y0 : y0 + mask.shape[0], x0 : x0 + mask.shape[1]]
+        np.copyto(box, lab, where=lab > 0)
 
 
 def _new_bodies(
