@@ -221,19 +221,26 @@ def _read_summary(index: McapIndex, fd: int, data_start: int) -> str | None:
                 index_length=ci.message_index_length,
             )
         )
-    per_channel: dict[int, list[tuple[np.ndarray, int]]] = {}
+    # channel id -> (its message-index entries of each chunk as raw bytes, chunk numbers,
+    # entry counts): one array per channel at the end, not one per chunk and channel
+    per_channel: dict[int, tuple[list[memoryview], list[int], list[int]]] = {}
     for i, ch in enumerate(index.chunks):
         if ch.index_length == 0:
             return f"chunk at offset {ch.start} has no message index"
         raw = os.pread(fd, ch.index_length, ch.index_start)
         try:
-            entries = _parse_message_indexes(raw)
+            entries = _message_index_bodies(raw)
         except ValueError:
             return f"malformed message index after the chunk at offset {ch.start}"
-        for cid, arr in entries:
-            per_channel.setdefault(cid, []).append((arr, i))
-    for cid, parts in per_channel.items():
-        index.messages[cid] = _merge(parts)
+        for cid, body in entries:
+            bodies, chunk_nos, counts = per_channel.setdefault(cid, ([], [], []))
+            bodies.append(body)
+            chunk_nos.append(i)
+            counts.append(len(body) // 16)
+    for cid, (bodies, chunk_nos, counts) in per_channel.items():
+        entries_arr = np.frombuffer(b"".join(bodies), dtype="<u8").reshape(-1, 2)
+        chunks = np.repeat(np.asarray(chunk_nos, dtype=np.int32), counts)
+        index.messages[cid] = _sorted_messages(entries_arr, chunks)
     for mi in metadata_indexes:
         try:
             index.metadata[mi.name] = _read_metadata(fd, mi.offset, mi.length)
@@ -312,8 +319,9 @@ def _records(buf: bytes | memoryview):
 _MI_HEAD: Final = struct.Struct("<HI")
 
 
-def _parse_message_indexes(raw: bytes) -> list[tuple[int, np.ndarray]]:
-    """Message-index records -> [(channel id, (n, 2) uint64 [log_time, offset])]."""
+def _message_index_bodies(raw: bytes) -> list[tuple[int, memoryview]]:
+    """Message-index records -> [(channel id, its entries: n x 16 bytes of little-endian
+    (log_time, offset) uint64 pairs)]; ValueError when malformed."""
     out = []
     for op, body in _records(raw):
         if op != Opcode.MESSAGE_INDEX:
@@ -321,15 +329,29 @@ def _parse_message_indexes(raw: bytes) -> list[tuple[int, np.ndarray]]:
         cid, nbytes = _MI_HEAD.unpack_from(body)
         if nbytes % 16 or _MI_HEAD.size + nbytes > len(body):
             raise ValueError("bad message index length")
-        arr = np.frombuffer(body, dtype="<u8", count=nbytes // 8, offset=_MI_HEAD.size)
-        out.append((cid, arr.reshape(-1, 2)))
+        out.append((cid, body[_MI_HEAD.size : _MI_HEAD.size + nbytes]))
     return out
 
 
+def _parse_message_indexes(raw: bytes) -> list[tuple[int, np.ndarray]]:
+    """Message-index records -> [(channel id, (n, 2) uint64 [log_time, offset])]."""
+    return [
+        (cid, np.frombuffer(body, dtype="<u8").reshape(-1, 2))
+        for cid, body in _message_index_bodies(raw)
+    ]
+
+
 def _merge(parts: list[tuple[np.ndarray, int]]) -> ChannelMessages:
-    times = np.concatenate([a[:, 0] for a, _ in parts]).astype(np.int64)
-    offsets = np.concatenate([a[:, 1] for a, _ in parts]).astype(np.int64)
+    entries = np.concatenate([a.reshape(-1, 2) for a, _ in parts])
     chunks = np.concatenate([np.full(len(a), i, np.int32) for a, i in parts])
+    return _sorted_messages(entries, chunks)
+
+
+def _sorted_messages(entries: np.ndarray, chunks: np.ndarray) -> ChannelMessages:
+    """(n, 2) uint64 [log_time, offset] entries and their int32 chunks, sorted by log time
+    (then chunk, then offset)."""
+    times = entries[:, 0].astype(np.int64)
+    offsets = entries[:, 1].astype(np.int64)
     order = np.lexsort((offsets, chunks, times))
     return ChannelMessages(times[order], chunks[order], offsets[order])
 
