@@ -194,6 +194,7 @@ def test_a_broken_outline_is_evaluated_jointly() -> None:
     *first, joint = both.regions
     assert [r.accepted for r in first] == [False, False]  # each arc alone still fails
     assert joint.accepted and joint.parts == 2 and joint.id == 3
+    assert joint.reason.startswith("joint of regions 1, 2: accepted: S=")
     assert set(joint.initial) == set(first[0].initial) | set(first[1].initial)
     assert both.n_bodies == 2
     stone, plank = both.bodies[45, 65], both.bodies[10, 10]

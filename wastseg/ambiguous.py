@@ -38,7 +38,7 @@ See ``tests/test_ambiguous.py`` for two touching boxes split by one accepted reg
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numba import njit
@@ -231,6 +231,7 @@ def ambiguous_regions(sp: Superpixels, inner_edges: np.ndarray, p: AmbiguousPara
         comp, k = components(indptr, indices, border)
         accepted = np.zeros(n, bool)
         rejected: list[np.ndarray] = []
+        rejected_ids: list[int] = []
         for c in range(k):
             initial = comp == c
             rec, final = _evaluate(
@@ -253,6 +254,7 @@ def ambiguous_regions(sp: Superpixels, inner_edges: np.ndarray, p: AmbiguousPara
                 accepted |= final
             else:
                 rejected.append(initial)
+                rejected_ids.append(rec.id)
         if p.joint and len(rejected) >= 2:
             # An outline broken into several regions: each alone leaves one part, together
             # they may cut the object off (a stone whose rim edge has gaps).
@@ -272,7 +274,8 @@ def ambiguous_regions(sp: Superpixels, inner_edges: np.ndarray, p: AmbiguousPara
                 local=r,
             )
             if rec.accepted:
-                regions.append(rec)
+                ids = ", ".join(map(str, rejected_ids))
+                regions.append(replace(rec, reason=f"joint of regions {ids}: {rec.reason}"))
                 accepted |= final
         rest = in_mask & ~accepted
         comp, k = components(indptr, indices, rest)
@@ -387,8 +390,8 @@ def _evaluate(
     rec = CandidateRegion(
         id=cid,
         local=local,
-        initial=tuple(int(i) + 1 for i in np.flatnonzero(initial)),
-        superpixels=tuple(int(i) + 1 for i in np.flatnonzero(region)),
+        initial=tuple((np.flatnonzero(initial) + 1).tolist()),
+        superpixels=tuple((np.flatnonzero(region) + 1).tolist()),
         area_px=area_px,
         mask_area_px=mask_area,
         expansions=expansions,
