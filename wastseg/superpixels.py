@@ -420,16 +420,26 @@ def _slic(lab, depth_mm, wd, region, seeds_y, seeds_x, seed_region, step, compac
 
     Distance ``|f - f_k|^2 + (m / S)^2 |p - p_k|^2`` over a +-S window (Achanta et al.).
     Returns the raw centre index per pixel (-1 outside every region or never reached).
+
+    The four features are first laid out side by side per pixel, in float64 (exact: the
+    float32 values, ``wd * depth`` rounded to float32 as before): the window loop then reads
+    one 32-byte run per pixel and converts nothing.
     """
     h, w = region.shape
+    feat = np.empty((h, w, 4), np.float64)
+    for y in range(h):
+        for x in range(w):
+            feat[y, x, 0] = lab[y, x, 0]
+            feat[y, x, 1] = lab[y, x, 1]
+            feat[y, x, 2] = lab[y, x, 2]
+            feat[y, x, 3] = wd * depth_mm[y, x]
     k = seeds_y.shape[0]
     cy = seeds_y.astype(np.float64)
     cx = seeds_x.astype(np.float64)
     cf = np.empty((k, 4), np.float64)
     for i in range(k):
-        for j in range(3):
-            cf[i, j] = lab[seeds_y[i], seeds_x[i], j]
-        cf[i, 3] = wd * depth_mm[seeds_y[i], seeds_x[i]]
+        for j in range(4):
+            cf[i, j] = feat[seeds_y[i], seeds_x[i], j]
     label = np.full((h, w), -1, np.int32)
     dist = np.empty((h, w), np.float32)
     sums = np.zeros((k, 6), np.float64)
@@ -445,19 +455,24 @@ def _slic(lab, depth_mm, wd, region, seeds_y, seeds_x, seed_region, step, compac
             xa = max(0, int(cx[i] - s))
             xb = min(w, int(cx[i] + s) + 1)
             c0, c1, c2, c3 = cf[i, 0], cf[i, 1], cf[i, 2], cf[i, 3]
+            ci, yi = cx[i], cy[i]
             for y in range(ya, yb):
-                dy2 = (y - cy[i]) ** 2
+                dy2 = (y - yi) ** 2
+                fr = feat[y]
+                rr = region[y]
+                dr = dist[y]
+                lr = label[y]
                 for x in range(xa, xb):
-                    if region[y, x] != r:
+                    if rr[x] != r:
                         continue
-                    t0 = lab[y, x, 0] - c0
-                    t1 = lab[y, x, 1] - c1
-                    t2 = lab[y, x, 2] - c2
-                    t3 = wd * depth_mm[y, x] - c3
-                    d = ((x - cx[i]) ** 2 + dy2) * wsp + t0 * t0 + t1 * t1 + t2 * t2 + t3 * t3
-                    if d < dist[y, x]:
-                        dist[y, x] = d
-                        label[y, x] = i
+                    t0 = fr[x, 0] - c0
+                    t1 = fr[x, 1] - c1
+                    t2 = fr[x, 2] - c2
+                    t3 = fr[x, 3] - c3
+                    d = ((x - ci) ** 2 + dy2) * wsp + t0 * t0 + t1 * t1 + t2 * t2 + t3 * t3
+                    if d < dr[x]:
+                        dr[x] = d
+                        lr[x] = i
         sums[:] = 0.0
         counts[:] = 0
         for y in range(h):
@@ -468,10 +483,10 @@ def _slic(lab, depth_mm, wd, region, seeds_y, seeds_x, seed_region, step, compac
                 counts[i] += 1
                 sums[i, 0] += y
                 sums[i, 1] += x
-                sums[i, 2] += lab[y, x, 0]
-                sums[i, 3] += lab[y, x, 1]
-                sums[i, 4] += lab[y, x, 2]
-                sums[i, 5] += wd * depth_mm[y, x]
+                sums[i, 2] += feat[y, x, 0]
+                sums[i, 3] += feat[y, x, 1]
+                sums[i, 4] += feat[y, x, 2]
+                sums[i, 5] += feat[y, x, 3]
         for i in range(k):
             if counts[i] > 0:
                 cy[i] = sums[i, 0] / counts[i]
