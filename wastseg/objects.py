@@ -30,6 +30,7 @@ import cv2
 import numpy as np
 from numba import njit
 
+from wastseg.superpixels import nonzero_box
 from wastseg.types import MM_PER_M, Intrinsics
 
 #: Height band below the object's top that counts as its top surface, mm.
@@ -155,12 +156,11 @@ def objects(
         raise ValueError(f"`up` must be a nonzero 3-vector, got {up!r}")
     u = u / np.linalg.norm(u)
     lab = labels if labels.dtype in (np.int32, np.int64) else labels.astype(np.int64)
-    rows = np.flatnonzero(lab.any(axis=1))
-    if rows.size == 0:
+    box = nonzero_box(lab, 0)
+    if box is None:
         return ()
-    cols = np.flatnonzero(lab[rows[0] : rows[-1] + 1].any(axis=0))
-    y0, x0 = int(rows[0]), int(cols[0])
-    crop = (slice(y0, int(rows[-1]) + 1), slice(x0, int(cols[-1]) + 1))
+    y0, x0 = box[0], box[2]
+    crop = (slice(y0, box[1]), slice(x0, box[3]))
     lc = np.ascontiguousarray(lab[crop])
     n = int(lc.max())
     k = intrinsics
