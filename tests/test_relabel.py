@@ -116,6 +116,21 @@ def test_refine_gives_isolated_fragments_their_surroundings_label() -> None:
     assert keep[9, 7] == keep[5, 5]  # the island is still not 9's main body
 
 
+def test_a_large_cut_off_piece_becomes_an_object_of_its_own() -> None:
+    lab = np.zeros((40, 60), np.int32)
+    lab[2:38, 2:30] = 5
+    lab[2:38, 30:58] = 9
+    lab[10:20, 8:18] = 9  # 100 px of 9 inside 5: pixels given to a body they do not touch
+    lab[25:29, 8:12] = 9  # 16 px: a fragment as before
+    out = refine(lab, RefineParams())
+    assert len({out[15, 12], out[5, 5], out[5, 40]}) == 3  # the large piece is an object
+    assert out[26, 9] == out[5, 5]  # the small one joins its surroundings
+    assert set(np.unique(out)) == {0, 1, 2, 3} and np.array_equal(out > 0, lab > 0)
+    paper = refine(lab, RefineParams(keep_piece_px=0))
+    assert paper[15, 12] == paper[5, 5] and set(np.unique(paper)) == {0, 1, 2}
+    assert refine(lab, RefineParams(keep_piece_px=101))[15, 12] == out[5, 5]
+
+
 def test_refine_keeps_a_fragment_with_no_labelled_neighbour() -> None:
     lab = np.zeros((10, 20), np.int32)
     lab[1:4, 1:4] = 3

@@ -424,6 +424,14 @@ class RefineParams(StageParams):
     min_fragment_px: int = param(
         40, min=0, max=5000, unit="px", help="fragments smaller than this join a neighbour"
     )
+    keep_piece_px: int = param(
+        80,
+        min=0,
+        max=5000,
+        unit="px",
+        help="a piece cut off from the rest of its label, this big, is an object of its own "
+        "(0 = off: it joins a neighbour, the paper)",
+    )
     split_necks: bool = param(
         True,
         help="cut a piece off a segment where its outline pinches along inner edges or "
@@ -649,6 +657,7 @@ PAPER_PRESET: Final[dict[str, Any]] = {
     "relabel.w_depth": 3.0,
     "relabel.new_body_px": 0,
     "relabel.new_body_step_mm": 0.0,
+    "refine.keep_piece_px": 0,
     "refine.split_necks": False,
     "refine.join_occluded": False,
 }

@@ -270,10 +270,12 @@ def refine(
 
     A fragment is a 4-connected piece of one label that is not the label's largest piece, or
     is smaller than ``min_fragment_px``; it takes the label most common on its outer boundary
-    (4-neighbours with another nonzero label). A fragment without labelled neighbours keeps
-    its label. Two passes settle fragments that only touch other fragments. Then, with
-    ``p.split_necks`` and a ``neck_support``, segments are cut where their outline pinches
-    (:func:`wastseg.necks.split_necks`).
+    (4-neighbours with another nonzero label). With ``keep_piece_px > 0``, a piece that is not
+    its label's largest but holds at least that many (and ``min_fragment_px``) pixels is no
+    fragment: it gets a label of its own (pixels relabeled to a body they do not touch). A
+    fragment without labelled neighbours keeps its label. Two passes settle fragments that
+    only touch other fragments. Then, with ``p.split_necks`` and a ``neck_support``, segments
+    are cut where their outline pinches (:func:`wastseg.necks.split_necks`).
 
     Parameters
     ----------
@@ -307,7 +309,7 @@ def refine(
     crop = (slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1))
     work = np.ascontiguousarray(out[crop])
     for _ in range(2):
-        if not _refine_pass(work, p.min_fragment_px):
+        if not _refine_pass(work, p.min_fragment_px, p.keep_piece_px):
             break
     if p.split_necks and neck_support is not None:
         work = split_necks(work, np.asarray(neck_support, bool)[crop], p)
@@ -404,13 +406,15 @@ def _nearest(
     return out
 
 
-def _refine_pass(work: np.ndarray, min_px: int) -> bool:
-    """One pass of fragment reassignment in place; True if anything changed."""
-    return bool(_refine_kernel(work, np.int64(min_px)))
+def _refine_pass(work: np.ndarray, min_px: int, keep_px: int = 0) -> bool:
+    """One pass of fragment reassignment in place; True if anything changed. With
+    ``keep_px > 0``, a piece that is not its label's largest but has at least ``keep_px``
+    (and ``min_px``) pixels gets a new label above every label in ``work`` instead."""
+    return bool(_refine_kernel(work, np.int64(min_px), np.int64(keep_px)))
 
 
 @njit(cache=True, nogil=True)
-def _refine_kernel(work, min_px):
+def _refine_kernel(work, min_px, keep_px):
     h, w = work.shape
     piece = np.zeros((h, w), np.int32)  # int32 pieces and a flat int32 stack: half the memory
     stack = np.empty(h * w, np.int32)
@@ -452,9 +456,15 @@ def _refine_kernel(work, min_px):
         if main[lab[i]] == 0 or size[i] > size[main[lab[i]]]:
             main[lab[i]] = i
     frag = np.zeros(n + 1, np.bool_)
+    own = np.zeros(n + 1, np.int64)
     anyfrag = False
+    nxt = nl
     for i in range(1, n + 1):
-        if main[lab[i]] != i or size[i] < min_px:
+        if keep_px > 0 and main[lab[i]] != i and size[i] >= keep_px and size[i] >= min_px:
+            own[i] = nxt
+            nxt += 1
+            anyfrag = True
+        elif main[lab[i]] != i or size[i] < min_px:
             frag[i] = True
             anyfrag = True
     if not anyfrag:
@@ -489,6 +499,9 @@ def _refine_kernel(work, min_px):
             best_votes[i] = e - t
             best[i] = u
         t = e
+    for i in range(1, n + 1):
+        if own[i] != 0:
+            best[i] = own[i]
     changed = False
     for y in range(h):
         for x in range(w):
