@@ -100,3 +100,16 @@ def test_inner_edges_equal_the_whole_frame_expression(k: int) -> None:
     ref = edges & ~near & (local > 0)
     np.testing.assert_array_equal(inner_edges(edges, local, p), ref)
     assert not inner_edges(edges, np.zeros_like(local), p).any()
+
+
+@pytest.mark.parametrize("n", [0, 1, 2, 7, 10, 1001])
+def test_median_where_is_numpys_median_of_the_selected_values(n: int) -> None:
+    from wastseg.superpixels import _median_where
+
+    rng = np.random.default_rng(n)
+    values = np.round(rng.uniform(900, 1300, (30, 40)), 1).astype(np.float32)
+    where = np.zeros(values.shape, np.float32)
+    where.ravel()[rng.choice(values.size, n, replace=False)] = 1
+    got = _median_where(values, where)
+    ref = np.median(values[where != 0]) if n else np.float32(0.0)
+    assert np.float32(got).view(np.uint32) == np.float32(ref).view(np.uint32)

@@ -180,10 +180,38 @@ def _feature_crop(
         lab8, LAB8_TO_LAB, mask, dnum, dden, dmm, valid, sigma <= 0
     )
     if n_holes:
-        vb = valid != 0
         holes = mask & ~(dden > 1e-3)
-        filled[holes] = np.median(dmm[vb]) if vb.any() else 0.0
+        filled[holes] = _median_where(dmm, valid)
     return lab, filled
+
+
+@njit(cache=True, nogil=True)
+def _median_where(values, where):
+    """``np.median(values[where != 0])`` (float32; 0.0 when ``where`` is all 0), by selection:
+    the middle order statistic(s), and for an even count their float32 sum halved, as
+    numpy's mean of the two computes it."""
+    h, w = values.shape
+    n = 0
+    for y in range(h):
+        for x in range(w):
+            if where[y, x] != 0:
+                n += 1
+    if n == 0:
+        return np.float32(0.0)
+    v = np.empty(n, np.float32)
+    n = 0
+    for y in range(h):
+        for x in range(w):
+            if where[y, x] != 0:
+                v[n] = values[y, x]
+                n += 1
+    k = n // 2
+    part = np.partition(v, k)
+    hi = part[k]
+    if n % 2 == 1:
+        return hi
+    lo = part[:k].max()  # the elements before the k-th are the k smallest
+    return np.float32(np.float32(lo + hi) / np.float32(2.0))
 
 
 @njit(cache=True, nogil=True)
@@ -475,18 +503,7 @@ def _slic(lab, depth_mm, wd, region, seeds_y, seeds_x, seed_region, step, compac
                         lr[x] = i
         sums[:] = 0.0
         counts[:] = 0
-        for y in range(h):
-            for x in range(w):
-                i = label[y, x]
-                if i < 0:
-                    continue
-                counts[i] += 1
-                sums[i, 0] += y
-                sums[i, 1] += x
-                sums[i, 2] += feat[y, x, 0]
-                sums[i, 3] += feat[y, x, 1]
-                sums[i, 4] += feat[y, x, 2]
-                sums[i, 5] += feat[y, x, 3]
+        _centre_sums(label, feat, sums, counts)
         for i in range(k):
             if counts[i] > 0:
                 cy[i] = sums[i, 0] / counts[i]
@@ -494,6 +511,41 @@ def _slic(lab, depth_mm, wd, region, seeds_y, seeds_x, seed_region, step, compac
                 for j in range(4):
                     cf[i, j] = sums[i, 2 + j] / counts[i]
     return label
+
+
+@njit(cache=True, nogil=True)
+def _centre_sums(label, feat, sums, counts):
+    """Add every labelled pixel's y, x and features to its centre's ``sums`` and ``counts``
+    (in raster order; strict IEEE arithmetic, no fast-math reassociation).
+
+    Per run of one label along a row its sums are held in registers: the additions are the
+    per-pixel ones in the same order (identical sums), without a store and reload of every
+    running sum at every pixel."""
+    h, w = label.shape
+    for y in range(h):
+        lr = label[y]
+        fr = feat[y]
+        x = 0
+        while x < w:
+            i = lr[x]
+            if i < 0:
+                x += 1
+                continue
+            c = counts[i]
+            s0, s1, s2 = sums[i, 0], sums[i, 1], sums[i, 2]
+            s3, s4, s5 = sums[i, 3], sums[i, 4], sums[i, 5]
+            while x < w and lr[x] == i:
+                c += 1
+                s0 += y
+                s1 += x
+                s2 += fr[x, 0]
+                s3 += fr[x, 1]
+                s4 += fr[x, 2]
+                s5 += fr[x, 3]
+                x += 1
+            counts[i] = c
+            sums[i, 0], sums[i, 1], sums[i, 2] = s0, s1, s2
+            sums[i, 3], sums[i, 4], sums[i, 5] = s3, s4, s5
 
 
 @njit(cache=True, nogil=True)
@@ -618,33 +670,43 @@ def _accumulate(labels, n, local, lab, depth_mm):
     codes = np.empty(2 * h * w, np.int64)
     m = 0
     for y in range(h):
-        for x in range(w):
+        x = 0
+        while x < w:
             v = labels[y, x]
             if v == 0:
+                x += 1
                 continue
+            # a run of one superpixel along the row: its sums stay in registers (the same
+            # additions in the same order as pixel by pixel)
             i = v - 1
-            sums[i, 0] += 1.0
-            sums[i, 1] += lab[y, x, 0]
-            sums[i, 2] += lab[y, x, 1]
-            sums[i, 3] += lab[y, x, 2]
-            sums[i, 4] += depth_mm[y, x]
-            sums[i, 5] += x
-            sums[i, 6] += y
-            region[i] = local[y, x]
-            if x + 1 < w:
-                u = labels[y, x + 1]
-                if u != 0 and u != v:
-                    c = min(u, v) * (n + 1) + max(u, v)
-                    if m == 0 or codes[m - 1] != c:  # runs along a boundary: sort less
-                        codes[m] = c
-                        m += 1
-            if y + 1 < h:
-                u = labels[y + 1, x]
-                if u != 0 and u != v:
-                    c = min(u, v) * (n + 1) + max(u, v)
-                    if m == 0 or codes[m - 1] != c:
-                        codes[m] = c
-                        m += 1
+            s0, s1, s2, s3 = sums[i, 0], sums[i, 1], sums[i, 2], sums[i, 3]
+            s4, s5, s6 = sums[i, 4], sums[i, 5], sums[i, 6]
+            while x < w and labels[y, x] == v:
+                s0 += 1.0
+                s1 += lab[y, x, 0]
+                s2 += lab[y, x, 1]
+                s3 += lab[y, x, 2]
+                s4 += depth_mm[y, x]
+                s5 += x
+                s6 += y
+                region[i] = local[y, x]
+                if x + 1 < w:
+                    u = labels[y, x + 1]
+                    if u != 0 and u != v:
+                        c = min(u, v) * (n + 1) + max(u, v)
+                        if m == 0 or codes[m - 1] != c:  # runs along a boundary: sort less
+                            codes[m] = c
+                            m += 1
+                if y + 1 < h:
+                    u = labels[y + 1, x]
+                    if u != 0 and u != v:
+                        c = min(u, v) * (n + 1) + max(u, v)
+                        if m == 0 or codes[m - 1] != c:
+                            codes[m] = c
+                            m += 1
+                x += 1
+            sums[i, 0], sums[i, 1], sums[i, 2], sums[i, 3] = s0, s1, s2, s3
+            sums[i, 4], sums[i, 5], sums[i, 6] = s4, s5, s6
     return sums, region, np.unique(codes[:m])
 
 
