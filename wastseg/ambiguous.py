@@ -228,6 +228,10 @@ def ambiguous_regions(sp: Superpixels, inner_edges: np.ndarray, p: AmbiguousPara
         in_mask[nodes] = True
         mask_area = int(sp.area[nodes].sum())
         border = in_mask & sp_border
+        if not border.any():  # no candidate region: the mask is one object
+            n_bodies += 1
+            sp_body[in_mask] = n_bodies
+            continue
         comp, k = components(indptr, indices, border)
         accepted = np.zeros(n, bool)
         rejected: list[np.ndarray] = []
