@@ -247,24 +247,36 @@ def _extents(lab, depth, x0, y0, fx, fy, cx, cy, centre, axes):
     lo = np.full((n, 3), np.inf)
     hi = np.full((n, 3), -np.inf)
     h, w = lab.shape
-    pt = np.empty(3)
     for y in range(h):
-        for x in range(w):
+        x = 0
+        while x < w:
             v = lab[y, x]
             if v == 0:
+                x += 1
                 continue
-            z = np.float64(depth[y, x])
-            if z <= 0:
-                continue
-            pt[0], pt[1] = _point(x, y, z, x0, y0, fx, fy, cx, cy)
-            pt[2] = z
+            # a run of one label along the row: its extremes and axes stay in registers
             j = v - 1
-            for a in range(3):
-                t = 0.0
-                for b in range(3):
-                    t += (pt[b] - centre[j, b]) * axes[j, b, a]
-                lo[j, a] = min(lo[j, a], t)
-                hi[j, a] = max(hi[j, a], t)
+            m0, m1, m2 = centre[j, 0], centre[j, 1], centre[j, 2]
+            a00, a01, a02 = axes[j, 0, 0], axes[j, 0, 1], axes[j, 0, 2]
+            a10, a11, a12 = axes[j, 1, 0], axes[j, 1, 1], axes[j, 1, 2]
+            a20, a21, a22 = axes[j, 2, 0], axes[j, 2, 1], axes[j, 2, 2]
+            l0, l1, l2 = lo[j, 0], lo[j, 1], lo[j, 2]
+            h0, h1, h2 = hi[j, 0], hi[j, 1], hi[j, 2]
+            while x < w and lab[y, x] == v:
+                z = np.float64(depth[y, x])
+                if z > 0:
+                    q0, q1 = _point(x, y, z, x0, y0, fx, fy, cx, cy)
+                    d0, d1, d2 = q0 - m0, q1 - m1, z - m2
+                    # the coordinate along axis a: the sum over b in the order b = 0, 1, 2
+                    t0 = 0.0 + d0 * a00 + d1 * a10 + d2 * a20
+                    t1 = 0.0 + d0 * a01 + d1 * a11 + d2 * a21
+                    t2 = 0.0 + d0 * a02 + d1 * a12 + d2 * a22
+                    l0, h0 = min(l0, t0), max(h0, t0)
+                    l1, h1 = min(l1, t1), max(h1, t1)
+                    l2, h2 = min(l2, t2), max(h2, t2)
+                x += 1
+            lo[j, 0], lo[j, 1], lo[j, 2] = l0, l1, l2
+            hi[j, 0], hi[j, 1], hi[j, 2] = h0, h1, h2
     return lo, hi
 
 
@@ -287,35 +299,47 @@ def _measure(lab, depth, n, x0, y0, fx, fy, cx, cy, up, band, pct, r2):
     box[:, 3] = 0
     u0, u1, u2 = up[0], up[1], up[2]
     for y in range(h):
-        for x in range(w):
+        x = 0
+        while x < w:
             v = lab[y, x]
             if v == 0:
+                x += 1
                 continue
+            # a run of one label along the row: its sums stay in registers (the additions
+            # are the per-pixel ones, in the same order)
             j = v - 1
-            area[j] += 1
-            box[j, 0] = min(box[j, 0], x)
+            x_start = x
+            a, cnt = area[j], count[j]
+            s0, s1, s2 = sums[j, 0], sums[j, 1], sums[j, 2]
+            c00, c01, c02 = cov[j, 0, 0], cov[j, 0, 1], cov[j, 0, 2]
+            c11, c12, c22 = cov[j, 1, 1], cov[j, 1, 2], cov[j, 2, 2]
+            while x < w and lab[y, x] == v:
+                a += 1
+                z = np.float64(depth[y, x])  # float32 in, exact
+                if z > 0:
+                    p0, p1 = _point(x, y, z, x0, y0, fx, fy, cx, cy)
+                    cnt += 1
+                    s0 += p0
+                    s1 += p1
+                    s2 += z
+                    c00 += p0 * p0
+                    c01 += p0 * p1
+                    c02 += p0 * z
+                    c11 += p1 * p1
+                    c12 += p1 * z
+                    c22 += z * z
+                x += 1
+            area[j], count[j] = a, cnt
+            box[j, 0] = min(box[j, 0], x_start)
             box[j, 1] = min(box[j, 1], y)
-            box[j, 2] = max(box[j, 2], x + 1)
+            box[j, 2] = max(box[j, 2], x)
             box[j, 3] = max(box[j, 3], y + 1)
-            z = np.float64(depth[y, x])  # float32 in, exact
-            if z <= 0:
-                continue
-            p0, p1 = _point(x, y, z, x0, y0, fx, fy, cx, cy)
-            count[j] += 1
-            sums[j, 0] += p0
-            sums[j, 1] += p1
-            sums[j, 2] += z
-            c00, c01, c02 = p0 * p0, p0 * p1, p0 * z
-            c11, c12, c22 = p1 * p1, p1 * z, z * z
-            cov[j, 0, 0] += c00
-            cov[j, 0, 1] += c01
-            cov[j, 0, 2] += c02
-            cov[j, 1, 0] += c01  # p1 * p0 == p0 * p1 exactly
-            cov[j, 1, 1] += c11
-            cov[j, 1, 2] += c12
-            cov[j, 2, 0] += c02
-            cov[j, 2, 1] += c12
-            cov[j, 2, 2] += c22
+            sums[j, 0], sums[j, 1], sums[j, 2] = s0, s1, s2
+            # the matrix is symmetric: (1, 0) got the same additions as (0, 1) (p1 * p0 ==
+            # p0 * p1 exactly), and so on
+            cov[j, 0, 0], cov[j, 0, 1], cov[j, 0, 2] = c00, c01, c02
+            cov[j, 1, 0], cov[j, 1, 1], cov[j, 1, 2] = c01, c11, c12
+            cov[j, 2, 0], cov[j, 2, 1], cov[j, 2, 2] = c02, c12, c22
     # the top of each object: the pct-quantile of its heights
     start = np.zeros(n + 1, np.int64)
     for j in range(n):
