@@ -449,29 +449,32 @@ def _slic(lab, depth_mm, wd, region, seeds_y, seeds_x, seed_region, step, compac
     Distance ``|f - f_k|^2 + (m / S)^2 |p - p_k|^2`` over a +-S window (Achanta et al.).
     Returns the raw centre index per pixel (-1 outside every region or never reached).
 
-    The four features are first laid out side by side per pixel, in float64 (exact: the
-    float32 values, ``wd * depth`` rounded to float32 as before): the window loop then reads
-    one 32-byte run per pixel and converts nothing.
+    The four features are first copied to four float64 planes (exact: the float32 values,
+    ``wd * depth`` rounded to float32 as before), and every window row is done in two loops:
+    the distances of the whole row, branch-free over contiguous planes (which the compiler
+    vectorises; the same expression, value for value), then the comparisons.
     """
     h, w = region.shape
-    feat = np.empty((h, w, 4), np.float64)
+    feat = np.empty((4, h, w), np.float64)
     for y in range(h):
         for x in range(w):
-            feat[y, x, 0] = lab[y, x, 0]
-            feat[y, x, 1] = lab[y, x, 1]
-            feat[y, x, 2] = lab[y, x, 2]
-            feat[y, x, 3] = wd * depth_mm[y, x]
+            feat[0, y, x] = lab[y, x, 0]
+            feat[1, y, x] = lab[y, x, 1]
+            feat[2, y, x] = lab[y, x, 2]
+            feat[3, y, x] = wd * depth_mm[y, x]
+    f0, f1, f2, f3 = feat[0], feat[1], feat[2], feat[3]
     k = seeds_y.shape[0]
     cy = seeds_y.astype(np.float64)
     cx = seeds_x.astype(np.float64)
     cf = np.empty((k, 4), np.float64)
     for i in range(k):
         for j in range(4):
-            cf[i, j] = feat[seeds_y[i], seeds_x[i], j]
+            cf[i, j] = feat[j, seeds_y[i], seeds_x[i]]
     label = np.full((h, w), -1, np.int32)
     dist = np.empty((h, w), np.float32)
     sums = np.zeros((k, 6), np.float64)
     counts = np.zeros(k, np.int64)
+    row = np.empty(w, np.float64)
     for _ in range(max_iter):
         dist[:] = np.inf
         for i in range(k):
@@ -484,26 +487,26 @@ def _slic(lab, depth_mm, wd, region, seeds_y, seeds_x, seed_region, step, compac
             xb = min(w, int(cx[i] + s) + 1)
             c0, c1, c2, c3 = cf[i, 0], cf[i, 1], cf[i, 2], cf[i, 3]
             ci, yi = cx[i], cy[i]
+            m = xb - xa
             for y in range(ya, yb):
                 dy2 = (y - yi) ** 2
-                fr = feat[y]
-                rr = region[y]
-                dr = dist[y]
-                lr = label[y]
-                for x in range(xa, xb):
-                    if rr[x] != r:
-                        continue
-                    t0 = fr[x, 0] - c0
-                    t1 = fr[x, 1] - c1
-                    t2 = fr[x, 2] - c2
-                    t3 = fr[x, 3] - c3
-                    d = ((x - ci) ** 2 + dy2) * wsp + t0 * t0 + t1 * t1 + t2 * t2 + t3 * t3
-                    if d < dr[x]:
-                        dr[x] = d
-                        lr[x] = i
+                g0, g1, g2, g3 = f0[y, xa:xb], f1[y, xa:xb], f2[y, xa:xb], f3[y, xa:xb]
+                for t in range(m):
+                    t0 = g0[t] - c0
+                    t1 = g1[t] - c1
+                    t2 = g2[t] - c2
+                    t3 = g3[t] - c3
+                    row[t] = (
+                        ((t + xa - ci) ** 2 + dy2) * wsp + t0 * t0 + t1 * t1 + t2 * t2 + t3 * t3
+                    )
+                rr, dr, lr = region[y, xa:xb], dist[y, xa:xb], label[y, xa:xb]
+                for t in range(m):
+                    if rr[t] == r and row[t] < dr[t]:
+                        dr[t] = row[t]
+                        lr[t] = i
         sums[:] = 0.0
         counts[:] = 0
-        _centre_sums(label, feat, sums, counts)
+        _centre_sums(label, f0, f1, f2, f3, sums, counts)
         for i in range(k):
             if counts[i] > 0:
                 cy[i] = sums[i, 0] / counts[i]
@@ -514,9 +517,9 @@ def _slic(lab, depth_mm, wd, region, seeds_y, seeds_x, seed_region, step, compac
 
 
 @njit(cache=True, nogil=True)
-def _centre_sums(label, feat, sums, counts):
-    """Add every labelled pixel's y, x and features to its centre's ``sums`` and ``counts``
-    (in raster order; strict IEEE arithmetic, no fast-math reassociation).
+def _centre_sums(label, f0, f1, f2, f3, sums, counts):
+    """Add every labelled pixel's y, x and features (planes ``f0`` .. ``f3``) to its centre's
+    ``sums`` and ``counts``, in raster order (strict IEEE arithmetic: no fast-math).
 
     Per run of one label along a row its sums are held in registers: the additions are the
     per-pixel ones in the same order (identical sums), without a store and reload of every
@@ -524,7 +527,7 @@ def _centre_sums(label, feat, sums, counts):
     h, w = label.shape
     for y in range(h):
         lr = label[y]
-        fr = feat[y]
+        r0, r1, r2, r3 = f0[y], f1[y], f2[y], f3[y]
         x = 0
         while x < w:
             i = lr[x]
@@ -538,10 +541,10 @@ def _centre_sums(label, feat, sums, counts):
                 c += 1
                 s0 += y
                 s1 += x
-                s2 += fr[x, 0]
-                s3 += fr[x, 1]
-                s4 += fr[x, 2]
-                s5 += fr[x, 3]
+                s2 += r0[x]
+                s3 += r1[x]
+                s4 += r2[x]
+                s5 += r3[x]
                 x += 1
             counts[i] = c
             sums[i, 0], sums[i, 1], sums[i, 2] = s0, s1, s2
