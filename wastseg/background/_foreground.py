@@ -249,10 +249,8 @@ def _segment(
     cand, lab, n = _hysteresis(height, hi, lo)
     offset = np.zeros(height.shape, np.float32)
     if p.local_refit and n > 1:
-        box = _local_offset(height, hi, lo, cand, lab, n, p, offset)
-        if box is not None:  # the offset is 0 elsewhere: only its box changes the height
-            zone = (slice(box[0], box[1]), slice(box[2], box[3]))
-            height[zone] += offset[zone]  # ``height`` is this call's own array
+        # the offset is added to ``height`` (this call's own array) where it is written
+        if _local_offset(height, hi, lo, cand, lab, n, p, offset) is not None:
             cand = _hysteresis_mask(height, hi, lo)
     # Steps 3-6 look no further than a few px round the candidates: they run on the
     # candidates' box grown by every step's reach (each step then finds, inside it, the
@@ -340,52 +338,57 @@ def _hysteresis(
 @njit(cache=True, nogil=True)
 def _hysteresis_kernel(height, hi, lo, numbered):
     # Two passes: classify every pixel into a zero-bordered state image (0 below ``lo``,
-    # 1 weak, 2 strong, 3 reached), then flood the weak pixels from every strong pixel not yet
-    # reached, in raster order. The border spares the flood its bounds checks (cv2 connected
-    # components + a lookup cost three full-frame passes more).
+    # 1 weak, 2 strong, 3 reached) listing the strong ones, then flood the weak pixels from
+    # every listed pixel not yet reached, in raster order. The border spares the flood its
+    # bounds checks (cv2 connected components + a lookup cost three full-frame passes more).
     h, w = height.shape
     wp = w + 2
     state = np.zeros((h + 2) * wp, np.uint8)
+    seeds = np.empty(h * w, np.int32)  # the strong pixels (y * w + x), in raster order
+    m = 0
     for y in range(h):
         row = (y + 1) * wp + 1
         for x in range(w):
             v = height[y, x]
             strong = v > hi[y, x]
             state[row + x] = np.uint8(strong) + np.uint8(strong | (v > lo[y, x]))
+            if strong:
+                seeds[m] = y * w + x
+                m += 1
     cand = np.zeros((h, w), np.bool_)
     lab = np.zeros((h, w) if numbered else (1, 1), np.int32)  # ``numbered``: fill it
     stack_y = np.empty(h * w, np.int32)
     stack_x = np.empty(h * w, np.int32)
     n = 1
-    for y in range(h):
+    for e in range(m):
+        y, x = divmod(seeds[e], w)
         row = (y + 1) * wp + 1
-        for x in range(w):
-            if state[row + x] != 2:
-                continue
-            state[row + x] = 3
-            if numbered:
-                lab[y, x] = n
-            cand[y, x] = True
-            stack_y[0] = y
-            stack_x[0] = x
-            top = 1
-            while top > 0:
-                top -= 1
-                qy = stack_y[top]
-                qx = stack_x[top]
-                for dy in range(-1, 2):
-                    k0 = (qy + 1 + dy) * wp + 1 + qx
-                    for dx in range(-1, 2):
-                        s = state[k0 + dx]
-                        if s == 1 or s == 2:
-                            state[k0 + dx] = 3
-                            if numbered:
-                                lab[qy + dy, qx + dx] = n
-                            cand[qy + dy, qx + dx] = True
-                            stack_y[top] = qy + dy
-                            stack_x[top] = qx + dx
-                            top += 1
-            n += 1
+        if state[row + x] != 2:  # reached from an earlier seed
+            continue
+        state[row + x] = 3
+        if numbered:
+            lab[y, x] = n
+        cand[y, x] = True
+        stack_y[0] = y
+        stack_x[0] = x
+        top = 1
+        while top > 0:
+            top -= 1
+            qy = stack_y[top]
+            qx = stack_x[top]
+            for dy in range(-1, 2):
+                k0 = (qy + 1 + dy) * wp + 1 + qx
+                for dx in range(-1, 2):
+                    s = state[k0 + dx]
+                    if s == 1 or s == 2:
+                        state[k0 + dx] = 3
+                        if numbered:
+                            lab[qy + dy, qx + dx] = n
+                        cand[qy + dy, qx + dx] = True
+                        stack_y[top] = qy + dy
+                        stack_x[top] = qx + dx
+                        top += 1
+        n += 1
     return cand, lab, n
 
 
@@ -417,8 +420,9 @@ def _local_offset(
     reach and a margin (nothing beyond can be in a zone, and the distance transform there is
     the whole frame's: every source lies inside).
 
-    The offset is written into ``out`` (zeros, the frame's shape) within the returned box
-    ``(y0, y1, x0, x1)``; None (``out`` untouched) when no blob has a ring.
+    The offset is written into ``out`` (zeros, the frame's shape) and added to ``height``
+    (in place) within the returned box ``(y0, y1, x0, x1)``; None (both untouched) when no
+    blob has a ring.
     """
     s = REFIT_STRIDE
     hgt, wid = height.shape
@@ -465,7 +469,7 @@ def _local_offset(
     b0 = np.where(ok, coef[:, 2] * (s / _REFIT_SCALE_PX), 0).astype(np.float32)
     c0 = np.where(ok, coef[:, 0] - coef[:, 1] * cu - coef[:, 2] * cv, 0).astype(np.float32)
     _eval_planes(
-        dist, dtl, nearest, reach, c0, a0, b0, np.float32(p.refit_max_mm), s, ys0, xs0, out
+        dist, dtl, nearest, reach, c0, a0, b0, np.float32(p.refit_max_mm), s, ys0, xs0, out, height
     )
     return ys0 * s, min(ys1 * s, hgt), xs0 * s, min(xs1 * s, wid)
 
@@ -543,11 +547,12 @@ def _fit_planes(
 
 
 @njit(cache=True, nogil=True)
-def _eval_planes(dist, dtl, nearest, reach, c0, a0, b0, lim, s, ys0, xs0, out):
+def _eval_planes(dist, dtl, nearest, reach, c0, a0, b0, lim, s, ys0, xs0, out, height):
     """Into ``out`` (the frame, float32): ``c0 + a0 x + b0 y`` of the blob of each strided
     pixel (x, y) in a zone (``dist <= reach``; ``dist`` is the strided crop whose origin is
     the strided pixel (xs0, ys0)), clipped to +-``lim``, on its s x s block (what a
-    nearest-neighbour upscale of the strided image gives); pixels off zone are not written."""
+    nearest-neighbour upscale of the strided image gives), also added to ``height`` there;
+    pixels off zone are not written."""
     hs, ws = dist.shape
     hgt, wid = out.shape
     for y in range(hs):
@@ -564,6 +569,7 @@ def _eval_planes(dist, dtl, nearest, reach, c0, a0, b0, lim, s, ys0, xs0, out):
             for yy in range((y + ys0) * s, min((y + ys0) * s + s, hgt)):
                 for xx in range((x + xs0) * s, min((x + xs0) * s + s, wid)):
                     out[yy, xx] = v
+                    height[yy, xx] += v
 
 
 @njit(cache=True, nogil=True)
