@@ -368,7 +368,7 @@ class AmbiguousParams(StageParams):
         True, help="also try shrinking a borderline region that swallowed the blob"
     )
     rim_close: bool = param(
-        True, help="grow a region along the blob's rim first (closes an edge's open ends)"
+        False, help="grow a region along the blob's rim first (closes an edge's open ends)"
     )
     min_edge_px: int = param(
         1, min=1, max=100, unit="px", help="inner-edge pixels that make a borderline superpixel"
@@ -652,7 +652,6 @@ PAPER_PRESET: Final[dict[str, Any]] = {
     "edges.contour_k": 2,
     "ambiguous.min_part_superpixels": 7,
     "ambiguous.shrink": False,
-    "ambiguous.rim_close": False,
     "ambiguous.joint": False,
     "relabel.w_depth": 3.0,
     "relabel.new_body_px": 0,
