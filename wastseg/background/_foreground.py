@@ -338,57 +338,52 @@ def _hysteresis(
 @njit(cache=True, nogil=True)
 def _hysteresis_kernel(height, hi, lo, numbered):
     # Two passes: classify every pixel into a zero-bordered state image (0 below ``lo``,
-    # 1 weak, 2 strong, 3 reached) listing the strong ones, then flood the weak pixels from
-    # every listed pixel not yet reached, in raster order. The border spares the flood its
-    # bounds checks (cv2 connected components + a lookup cost three full-frame passes more).
+    # 1 weak, 2 strong, 3 reached), then flood the weak pixels from every strong pixel not yet
+    # reached, in raster order. The border spares the flood its bounds checks (cv2 connected
+    # components + a lookup cost three full-frame passes more).
     h, w = height.shape
     wp = w + 2
     state = np.zeros((h + 2) * wp, np.uint8)
-    seeds = np.empty(h * w, np.int32)  # the strong pixels (y * w + x), in raster order
-    m = 0
     for y in range(h):
         row = (y + 1) * wp + 1
         for x in range(w):
             v = height[y, x]
             strong = v > hi[y, x]
             state[row + x] = np.uint8(strong) + np.uint8(strong | (v > lo[y, x]))
-            if strong:
-                seeds[m] = y * w + x
-                m += 1
     cand = np.zeros((h, w), np.bool_)
     lab = np.zeros((h, w) if numbered else (1, 1), np.int32)  # ``numbered``: fill it
     stack_y = np.empty(h * w, np.int32)
     stack_x = np.empty(h * w, np.int32)
     n = 1
-    for e in range(m):
-        y, x = divmod(seeds[e], w)
+    for y in range(h):
         row = (y + 1) * wp + 1
-        if state[row + x] != 2:  # reached from an earlier seed
-            continue
-        state[row + x] = 3
-        if numbered:
-            lab[y, x] = n
-        cand[y, x] = True
-        stack_y[0] = y
-        stack_x[0] = x
-        top = 1
-        while top > 0:
-            top -= 1
-            qy = stack_y[top]
-            qx = stack_x[top]
-            for dy in range(-1, 2):
-                k0 = (qy + 1 + dy) * wp + 1 + qx
-                for dx in range(-1, 2):
-                    s = state[k0 + dx]
-                    if s == 1 or s == 2:
-                        state[k0 + dx] = 3
-                        if numbered:
-                            lab[qy + dy, qx + dx] = n
-                        cand[qy + dy, qx + dx] = True
-                        stack_y[top] = qy + dy
-                        stack_x[top] = qx + dx
-                        top += 1
-        n += 1
+        for x in range(w):
+            if state[row + x] != 2:
+                continue
+            state[row + x] = 3
+            if numbered:
+                lab[y, x] = n
+            cand[y, x] = True
+            stack_y[0] = y
+            stack_x[0] = x
+            top = 1
+            while top > 0:
+                top -= 1
+                qy = stack_y[top]
+                qx = stack_x[top]
+                for dy in range(-1, 2):
+                    k0 = (qy + 1 + dy) * wp + 1 + qx
+                    for dx in range(-1, 2):
+                        s = state[k0 + dx]
+                        if s == 1 or s == 2:
+                            state[k0 + dx] = 3
+                            if numbered:
+                                lab[qy + dy, qx + dx] = n
+                            cand[qy + dy, qx + dx] = True
+                            stack_y[top] = qy + dy
+                            stack_x[top] = qx + dx
+                            top += 1
+            n += 1
     return cand, lab, n
 
 
