@@ -127,9 +127,58 @@ def relabel(
         edges = np.asarray(inner_edges, bool)[crop]
         _new_bodies(out, amb.ambiguous[crop], edges, amb.bodies[crop], amb.n_bodies, p)
     if p.new_body_step_mm > 0 and p.new_body_px > 0:
-        off = np.abs(dep - sp.depth_mm[nearest]) > p.new_body_step_mm
+        off = _plane_residual(sp, crop, nearest, ys, xs, dep) > p.new_body_step_mm
         _depth_bodies(out, ys[off], xs[off], p.new_body_px)
     return labels
+
+
+def _plane_residual(
+    sp: Superpixels,
+    crop: tuple[slice, slice],
+    nearest: np.ndarray,
+    ys: np.ndarray,
+    xs: np.ndarray,
+    dep: np.ndarray,
+) -> np.ndarray:
+    """Depth of each ambiguous pixel minus the plane of the superpixel it was given to (mm).
+
+    The plane is the least-squares fit of depth on image position over the superpixel's pixels
+    (the smoothed, hole-filled depth), centred on its mean: a superpixel on a tilted face
+    predicts the face's depth a few pixels away, where its mean depth alone can be 20 mm off
+    (a box seen obliquely). The prediction is clipped to the depths the superpixel holds: a
+    superpixel on the smeared step beside a stone would otherwise extrapolate its ramp into
+    the stone. A superpixel too thin to fix a plane keeps its mean.
+    """
+    used = np.zeros(sp.n + 1, bool)
+    used[nearest + 1] = True
+    used[0] = False
+    spl = sp.labels[crop]
+    py, px = np.nonzero(used[spl])
+    ids = spl[py, px] - 1
+    n = sp.n
+    count = np.maximum(np.bincount(ids, minlength=n), 1)
+    z = sp.pixel_depth_mm[py, px].astype(np.float64)
+    cx = np.bincount(ids, px, n) / count
+    cy = np.bincount(ids, py, n) / count
+    cz = np.bincount(ids, z, n) / count
+    dx, dy, dz = px - cx[ids], py - cy[ids], z - cz[ids]
+    sxx, syy = np.bincount(ids, dx * dx, n), np.bincount(ids, dy * dy, n)
+    sxy = np.bincount(ids, dx * dy, n)
+    sxz, syz = np.bincount(ids, dx * dz, n), np.bincount(ids, dy * dz, n)
+    det = sxx * syy - sxy * sxy
+    ok = det > 1e-6 * np.maximum(sxx * syy, 1e-12)
+    safe = np.where(ok, det, 1.0)
+    gx = np.where(ok, (syy * sxz - sxy * syz) / safe, 0.0)
+    gy = np.where(ok, (sxx * syz - sxy * sxz) / safe, 0.0)
+    i = nearest
+    order = np.argsort(ids, kind="stable")  # each superpixel's depth range
+    z_sorted, id_sorted = z[order], ids[order]
+    starts = np.flatnonzero(np.r_[True, id_sorted[1:] != id_sorted[:-1]])
+    z_min, z_max = np.zeros(n), np.zeros(n)
+    z_min[id_sorted[starts]] = np.minimum.reduceat(z_sorted, starts)
+    z_max[id_sorted[starts]] = np.maximum.reduceat(z_sorted, starts)
+    pred = cz[i] + gx[i] * (xs - cx[i]) + gy[i] * (ys - cy[i])
+    return np.abs(dep - np.clip(pred, z_min[i], z_max[i]))
 
 
 #: A depth-off piece thinner than this (area / outline pixels; a band of width w gives ~w / 2)
@@ -142,10 +191,10 @@ def _depth_bodies(out: np.ndarray, ys: np.ndarray, xs: np.ndarray, min_px: int) 
     of their own (in place).
 
     ``ys, xs`` are the ambiguous pixels whose depth differs by more than ``new_body_step_mm``
-    from the superpixel they were given to. The mask of them is opened (3 x 3 cross, pixel
-    noise), split into 4-connected pieces, and a piece of at least ``min_px`` pixels that is
-    not a thin band (:data:`MIN_PIECE_THICKNESS`) gets a new label above every label in
-    ``out``, in raster order of the pieces.
+    from the superpixel they were given to (:func:`_plane_residual`). The mask of them is
+    opened (3 x 3 cross, pixel noise), split into 4-connected pieces, and a piece of at least
+    ``min_px`` pixels that is not a thin band (:data:`MIN_PIECE_THICKNESS`) gets a new label
+    above every label in ``out``, in raster order of the pieces.
     """
     if ys.size < min_px:
         return
