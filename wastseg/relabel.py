@@ -149,36 +149,66 @@ def _plane_residual(
     superpixel on the smeared step beside a stone would otherwise extrapolate its ramp into
     the stone. A superpixel too thin to fix a plane keeps its mean.
     """
-    used = np.zeros(sp.n + 1, bool)
+    used = np.zeros(sp.n + 1, np.bool_)
     used[nearest + 1] = True
     used[0] = False
-    spl = sp.labels[crop]
-    py, px = np.nonzero(used[spl])
-    ids = spl[py, px] - 1
-    n = sp.n
-    count = np.maximum(np.bincount(ids, minlength=n), 1)
-    z = sp.pixel_depth_mm[py, px].astype(np.float64)
-    cx = np.bincount(ids, px, n) / count
-    cy = np.bincount(ids, py, n) / count
-    cz = np.bincount(ids, z, n) / count
-    dx, dy, dz = px - cx[ids], py - cy[ids], z - cz[ids]
-    sxx, syy = np.bincount(ids, dx * dx, n), np.bincount(ids, dy * dy, n)
-    sxy = np.bincount(ids, dx * dy, n)
-    sxz, syz = np.bincount(ids, dx * dz, n), np.bincount(ids, dy * dz, n)
+    m = _plane_moments(sp.labels[crop], sp.pixel_depth_mm, used)
+    count = np.maximum(m[0], 1.0)
+    cx, cy, cz = m[1] / count, m[2] / count, m[3] / count
+    sxx = m[4] - m[1] * cx
+    syy = m[5] - m[2] * cy
+    sxy = m[6] - m[1] * cy
+    sxz = m[7] - m[1] * cz
+    syz = m[8] - m[2] * cz
+    z_min, z_max = m[9], m[10]
     det = sxx * syy - sxy * sxy
     ok = det > 1e-6 * np.maximum(sxx * syy, 1e-12)
     safe = np.where(ok, det, 1.0)
     gx = np.where(ok, (syy * sxz - sxy * syz) / safe, 0.0)
     gy = np.where(ok, (sxx * syz - sxy * sxz) / safe, 0.0)
-    i = nearest
-    order = np.argsort(ids, kind="stable")  # each superpixel's depth range
-    z_sorted, id_sorted = z[order], ids[order]
-    starts = np.flatnonzero(np.r_[True, id_sorted[1:] != id_sorted[:-1]])
-    z_min, z_max = np.zeros(n), np.zeros(n)
-    z_min[id_sorted[starts]] = np.minimum.reduceat(z_sorted, starts)
-    z_max[id_sorted[starts]] = np.maximum.reduceat(z_sorted, starts)
-    pred = cz[i] + gx[i] * (xs - cx[i]) + gy[i] * (ys - cy[i])
-    return np.abs(dep - np.clip(pred, z_min[i], z_max[i]))
+    return _residuals(nearest + 1, ys, xs, dep, cx, cy, cz, gx, gy, z_min, z_max)
+
+
+@njit(cache=True, nogil=True)
+def _residuals(k, ys, xs, dep, cx, cy, cz, gx, gy, z_min, z_max):
+    """|dep - the clipped plane of superpixel row k| for every pixel."""
+    out = np.empty(k.shape[0], np.float64)
+    for t in range(k.shape[0]):
+        i = k[t]
+        pred = cz[i] + gx[i] * (xs[t] - cx[i]) + gy[i] * (ys[t] - cy[i])
+        pred = min(max(pred, z_min[i]), z_max[i])
+        out[t] = abs(dep[t] - pred)
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _plane_moments(spl, depth, used):
+    """Per superpixel id (row 0 unused) over the pixels of the ``used`` ones: count, sums of
+    x, y, z, xx, yy, xy, xz, yz, and the least and largest z (one pass, float64)."""
+    m = np.zeros((11, used.shape[0]), np.float64)
+    m[9, :] = np.inf
+    m[10, :] = -np.inf
+    h, w = spl.shape
+    for y in range(h):
+        for x in range(w):
+            k = spl[y, x]
+            if k == 0 or not used[k]:
+                continue
+            z = np.float64(depth[y, x])
+            m[0, k] += 1.0
+            m[1, k] += x
+            m[2, k] += y
+            m[3, k] += z
+            m[4, k] += x * x
+            m[5, k] += y * y
+            m[6, k] += x * y
+            m[7, k] += x * z
+            m[8, k] += y * z
+            if z < m[9, k]:
+                m[9, k] = z
+            if z > m[10, k]:
+                m[10, k] = z
+    return m
 
 
 #: A depth-off piece thinner than this (area / outline pixels; a band of width w gives ~w / 2)
