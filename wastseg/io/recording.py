@@ -19,7 +19,7 @@ import os
 import stat
 import warnings
 from collections import deque
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor
 from functools import cached_property
 from pathlib import Path
@@ -752,11 +752,13 @@ class Recording:
         return [self._index.chunks[i].start for i in self._cache.failed]
 
     # -- closing -------------------------------------------------------------------------------
-    def close(self) -> None:
+    def close(self, _os_close: Callable[[int], None] = os.close) -> None:
         """Release the file. Further access raises RecordingError."""
+        # os.close bound at definition: at interpreter exit a module-level Recording is
+        # collected after the os module's globals are cleared
         fd, self._fd = self._fd, None
         if fd is not None:
-            os.close(fd)
+            _os_close(fd)
 
     def __enter__(self) -> Recording:
         return self
