@@ -235,3 +235,43 @@ def test_a_thin_depth_off_band_is_a_rim_not_an_object() -> None:
     )
     p = RelabelParams(new_body_step_mm=10.0, new_body_px=50)
     assert relabel(sp, amb2, p, inner_edges=np.zeros((H, W), bool)).max() == 1
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_nearest_search_equals_trying_every_candidate(seed: int) -> None:
+    """The bounded search of Eq. 8 gives exactly the scan over all candidates in index order,
+    ties (to the lower index) included: values are coarse so that ties happen."""
+    from wastseg.relabel import _nearest
+
+    rng = np.random.default_rng(seed)
+    n_sp, k, m = 40, 4, 400
+    sp_lab = rng.integers(0, 2, (n_sp, 3)).astype(np.float32) * 5
+    sp_dep = rng.integers(0, 4, n_sp).astype(np.float32) * 10 + 1000
+    sp_xy = rng.integers(0, 8, (n_sp, 2)).astype(np.float32) * 4
+    sp_step = rng.choice([4.0, 4.0, 6.0], n_sp).astype(np.float32)
+    cands = [np.sort(rng.choice(n_sp, rng.integers(1, 15), replace=False)) for _ in range(k)]
+    cand_ptr = np.r_[0, np.cumsum([c.size for c in cands])].astype(np.int64)
+    cand = np.concatenate(cands).astype(np.int64)
+    pix_comp = np.sort(rng.integers(0, k, m)).astype(np.int64)
+    lab = rng.integers(0, 2, (m, 3)).astype(np.float32) * 5
+    dep = rng.integers(0, 4, m).astype(np.float32) * 10 + 1000
+    xy = rng.integers(0, 8, (m, 2)).astype(np.float32) * 4
+    s_lab = np.full(k, 10.0, np.float32)
+    s_dep = np.full(k, 10.0, np.float32)
+    s_xy = np.where(rng.random(k) < 0.5, 0.0, 5.0).astype(np.float32)
+    w = (np.float32(4.0), np.float32(6.0), np.float32(3.0))
+    got = _nearest(pix_comp, lab, dep, xy, cand_ptr, cand, sp_lab, sp_dep, sp_xy, sp_step,
+                   s_lab, s_dep, s_xy, *w)  # fmt: skip
+    wsum = w[0] + w[1] + w[2]
+    ties = 0
+    for t in range(m):
+        c = pix_comp[t]
+        ids = cand[cand_ptr[c] : cand_ptr[c + 1]]
+        d_lab = np.sqrt(((lab[t] - sp_lab[ids]) ** 2).sum(1)) / s_lab[c]
+        d_dep = np.abs(dep[t] - sp_dep[ids]) / s_dep[c]
+        sxy = s_xy[c] if s_xy[c] > 0 else sp_step[ids]
+        d_xy = np.sqrt(((xy[t] - sp_xy[ids]) ** 2).sum(1)) / sxy
+        d = (w[0] * d_lab + w[1] * d_dep + w[2] * d_xy) / wsum
+        assert got[t] == ids[np.argmin(d)]  # argmin: the first (lowest index) of equal ones
+        ties += int((d == d.min()).sum() > 1)
+    assert ties > 0  # the data did test the tie rule

@@ -458,16 +458,76 @@ def _nearest(
     pix_comp, lab, dep, xy, cand_ptr, cand, sp_lab, sp_dep, sp_xy, sp_step,
     s_lab, s_dep, s_xy, w_lab, w_dep, w_xy,
 ):  # fmt: skip
-    """Index of the nearest candidate superpixel (Eq. 7-8) of every ambiguous pixel."""
+    """Index of the nearest candidate superpixel (Eq. 7-8) of every ambiguous pixel.
+
+    Exact, without trying every candidate: a region's candidates are sorted by x and tried
+    outward from the pixel's x, starting from the previous pixel's answer; the image term
+    alone, ``w_xy |dx| / (S_max wsum)``, bounds the distance of every candidate farther along
+    x, so the search stops once it exceeds the best distance. Ties go to the lower
+    superpixel index, as in a scan of all candidates in index order.
+    """
     m = pix_comp.shape[0]
-    out = np.empty(m, np.int64)
+    k = cand_ptr.shape[0] - 1
     wsum = w_lab + w_dep + w_xy
+    # each region's candidates sorted by x, and its largest xy scale (a lower bound's divisor)
+    order = np.empty(cand.shape[0], np.int64)
+    cx = np.empty(cand.shape[0], np.float32)
+    s_max = np.zeros(k, np.float32)
+    for c in range(k):
+        a, b = cand_ptr[c], cand_ptr[c + 1]
+        xs = np.empty(b - a, np.float32)
+        for e in range(a, b):
+            xs[e - a] = sp_xy[cand[e], 0]
+            sc = s_xy[c] if s_xy[c] > 0 else sp_step[cand[e]]
+            if sc > s_max[c]:
+                s_max[c] = sc
+        o = np.argsort(xs, kind="mergesort")
+        for e in range(b - a):
+            order[a + e] = cand[a + o[e]]
+            cx[a + e] = xs[o[e]]
+    out = np.empty(m, np.int64)
     for t in range(m):
         c = pix_comp[t]
+        a, b = cand_ptr[c], cand_ptr[c + 1]
+        px = xy[t, 0]
+        # first candidate with x >= px
+        lo, hi = a, b
+        while lo < hi:
+            mid = (lo + hi) // 2
+            if cx[mid] < px:
+                lo = mid + 1
+            else:
+                hi = mid
+        right = lo
+        left = lo - 1
         best = np.inf
         arg = -1
-        for e in range(cand_ptr[c], cand_ptr[c + 1]):
-            i = cand[e]
+        scale = w_xy / (s_max[c] * wsum)
+        if t > 0 and pix_comp[t - 1] == c:  # the previous pixel's answer: a tight bound early
+            i = out[t - 1]
+            a0 = lab[t, 0] - sp_lab[i, 0]
+            a1 = lab[t, 1] - sp_lab[i, 1]
+            a2 = lab[t, 2] - sp_lab[i, 2]
+            d_lab = np.sqrt(a0 * a0 + a1 * a1 + a2 * a2) / s_lab[c]
+            d_dep = abs(dep[t] - sp_dep[i]) / s_dep[c]
+            b0 = xy[t, 0] - sp_xy[i, 0]
+            b1 = xy[t, 1] - sp_xy[i, 1]
+            sxy = s_xy[c] if s_xy[c] > 0 else sp_step[i]
+            d_xy = np.sqrt(b0 * b0 + b1 * b1) / sxy
+            best = (w_lab * d_lab + w_dep * d_dep + w_xy * d_xy) / wsum
+            arg = i
+        while left >= a or right < b:
+            if right < b and (left < a or cx[right] - px <= px - cx[left]):
+                e = right
+                gap = cx[right] - px
+                right += 1
+            else:
+                e = left
+                gap = px - cx[left]
+                left -= 1
+            if gap * scale > best:  # no candidate farther along x can be nearer
+                break
+            i = order[e]
             a0 = lab[t, 0] - sp_lab[i, 0]
             a1 = lab[t, 1] - sp_lab[i, 1]
             a2 = lab[t, 2] - sp_lab[i, 2]
@@ -478,7 +538,7 @@ def _nearest(
             sxy = s_xy[c] if s_xy[c] > 0 else sp_step[i]
             d_xy = np.sqrt(b0 * b0 + b1 * b1) / sxy
             d = (w_lab * d_lab + w_dep * d_dep + w_xy * d_xy) / wsum
-            if d < best:
+            if d < best or (d == best and i < arg):
                 best = d
                 arg = i
         out[t] = arg
