@@ -129,12 +129,14 @@ def _best_cut(
     far = c[d[d[:, 3] >= p.neck_min_depth_px * 256, 2], 0]
     sup = support[y0:y1, x0:x1]
     best, best_ratio = None, np.inf
+    # a cut can only be taken if length <= ratio * sqrt(piece) for a piece no larger than this
+    root_max = np.sqrt(min(p.neck_max_piece_px, MAX_PIECE_FRAC * area))
     for a in range(len(far)):
         for b in range(a + 1, len(far)):
             pa, pb = (int(far[a, 0]), int(far[a, 1])), (int(far[b, 0]), int(far[b, 1]))
             length = float(np.hypot(pa[0] - pb[0], pa[1] - pb[1]))
-            if length < 2:
-                continue
+            if length < 2 or length > min(p.neck_max_ratio, best_ratio) * root_max:
+                continue  # too long for any piece it could cut off (before drawing anything)
             line = cv2.line(np.zeros_like(mask), pa, pb, 1, 1).view(bool) & mask.view(bool)
             if not line.any() or sup[line].mean() < p.neck_min_support:
                 continue
