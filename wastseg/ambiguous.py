@@ -39,6 +39,7 @@ See ``tests/test_ambiguous.py`` for two touching boxes split by one accepted reg
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from functools import partial
 
 import numpy as np
 from numba import njit
@@ -236,22 +237,22 @@ def ambiguous_regions(sp: Superpixels, inner_edges: np.ndarray, p: AmbiguousPara
         accepted = np.zeros(n, bool)
         rejected: list[np.ndarray] = []
         rejected_ids: list[int] = []
+        evaluate = partial(
+            _evaluate,
+            in_mask=in_mask,
+            density=density,
+            area=sp.area,
+            mask_area=mask_area,
+            indptr=indptr,
+            indices=indices,
+            rim=rim,
+            nodes=nodes,
+            p=p,
+            local=r,
+        )
         for c in range(k):
             initial = comp == c
-            rec, final = _evaluate(
-                initial,
-                in_mask,
-                density,
-                sp.area,
-                mask_area,
-                indptr,
-                indices,
-                rim,
-                nodes,
-                p,
-                cid=len(regions) + 1,
-                local=r,
-            )
+            rec, final = evaluate(initial, cid=len(regions) + 1)
             regions.append(rec)
             sp_cand[initial] = rec.id
             if rec.accepted:
@@ -262,21 +263,7 @@ def ambiguous_regions(sp: Superpixels, inner_edges: np.ndarray, p: AmbiguousPara
         if p.joint and len(rejected) >= 2:
             # An outline broken into several regions: each alone leaves one part, together
             # they may cut the object off (a stone whose rim edge has gaps).
-            initial = np.logical_or.reduce(rejected) & ~accepted
-            rec, final = _evaluate(
-                initial,
-                in_mask,
-                density,
-                sp.area,
-                mask_area,
-                indptr,
-                indices,
-                rim,
-                nodes,
-                p,
-                cid=len(regions) + 1,
-                local=r,
-            )
+            rec, final = evaluate(np.logical_or.reduce(rejected) & ~accepted, cid=len(regions) + 1)
             if rec.accepted:
                 ids = ", ".join(map(str, rejected_ids))
                 regions.append(replace(rec, reason=f"joint of regions {ids}: {rec.reason}"))
