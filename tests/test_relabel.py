@@ -29,6 +29,21 @@ def _scene():
     return sp, amb, e
 
 
+def _made_ambiguous(sp, amb, which: np.ndarray):  # noqa: ANN001, ANN202
+    """``amb`` with the superpixels ``which`` (bool per superpixel) moved from their bodies to
+    the ambiguous set, layers included."""
+    sp_amb = amb.sp_ambiguous | which
+    sp_body = np.where(which, 0, amb.sp_body).astype(np.int32)
+    lut_a, lut_b = np.r_[False, sp_amb], np.r_[0, sp_body]
+    return dataclasses.replace(
+        amb,
+        sp_ambiguous=sp_amb,
+        sp_body=sp_body,
+        ambiguous=lut_a[sp.labels],
+        bodies=lut_b[sp.labels].astype(np.int32),
+    )
+
+
 def test_ambiguous_pixels_go_to_the_body_of_their_depth() -> None:
     sp, amb, _ = _scene()
     assert amb.n_bodies == 2 and amb.ambiguous.any()
@@ -65,17 +80,8 @@ def test_edge_bounded_pieces_touching_no_body_become_objects() -> None:
     # a pocket of superpixels inside the right body, made ambiguous and fenced by edges
     cx, cy = sp.xy[:, 0], sp.xy[:, 1]
     inside = (cx > 70) & (cx < 84) & (cy > 20) & (cy < 40)
-    sp_amb = amb.sp_ambiguous | inside
-    sp_body = np.where(inside, 0, amb.sp_body)
-    lut_a, lut_b = np.r_[False, sp_amb], np.r_[0, sp_body]
-    amb2 = dataclasses.replace(
-        amb,
-        sp_ambiguous=sp_amb,
-        sp_body=sp_body,
-        ambiguous=lut_a[sp.labels],
-        bodies=lut_b[sp.labels].astype(np.int32),
-    )
-    pocket = lut_a[sp.labels] & ~amb.ambiguous
+    amb2 = _made_ambiguous(sp, amb, inside)
+    pocket = amb2.ambiguous & ~amb.ambiguous
     fence = pocket & ~ndi.binary_erosion(pocket)  # edges round the pocket's rim
     new = relabel(sp, amb2, RelabelParams(new_body_px=50), inner_edges=e | fence)
     assert new.max() == amb.n_bodies + 1
@@ -197,18 +203,11 @@ def test_a_piece_far_in_depth_from_every_body_becomes_an_object() -> None:
     amb = ambiguous_regions(sp, np.zeros((H, W), bool), AmbiguousParams())
     assert amb.n_bodies == 1
     low = (sp.depth_mm > 1135.0) & (sp.xy[:, 0] > 60)
-    lut_a, lut_b = np.r_[False, low], np.r_[0, np.where(low, 0, amb.sp_body)]
-    amb2 = dataclasses.replace(
-        amb,
-        sp_ambiguous=low,
-        sp_body=np.where(low, 0, amb.sp_body).astype(np.int32),
-        ambiguous=lut_a[sp.labels],
-        bodies=lut_b[sp.labels].astype(np.int32),
-    )
+    amb2 = _made_ambiguous(sp, amb, low)
     none = np.zeros((H, W), bool)
     on = relabel(sp, amb2, RelabelParams(new_body_step_mm=10.0), inner_edges=none)
     assert on.max() == 2 and (on[22:38, 70:86] == 2).all()  # the stone's core, whole
-    assert np.all(on[~lut_a[sp.labels] & (sp.labels > 0)] == 1)  # the plank keeps its own
+    assert np.all(on[~amb2.ambiguous & (sp.labels > 0)] == 1)  # the plank keeps its own
     off = relabel(sp, amb2, RelabelParams(new_body_step_mm=0.0), inner_edges=none)
     assert off.max() == 1
     deep = relabel(sp, amb2, RelabelParams(new_body_step_mm=40.0), inner_edges=none)
@@ -225,14 +224,7 @@ def test_a_thin_depth_off_band_is_a_rim_not_an_object() -> None:
     sp = superpixels(rgb, depth, local, SlicParams(px_per_superpixel=40, depth_weight=2.0))
     amb = ambiguous_regions(sp, np.zeros((H, W), bool), AmbiguousParams())
     band = (sp.xy[:, 0] > 54) & (sp.xy[:, 0] < 70)
-    lut_a, lut_b = np.r_[False, band], np.r_[0, np.where(band, 0, amb.sp_body)]
-    amb2 = dataclasses.replace(
-        amb,
-        sp_ambiguous=band,
-        sp_body=np.where(band, 0, amb.sp_body).astype(np.int32),
-        ambiguous=lut_a[sp.labels],
-        bodies=lut_b[sp.labels].astype(np.int32),
-    )
+    amb2 = _made_ambiguous(sp, amb, band)
     p = RelabelParams(new_body_step_mm=10.0, new_body_px=50)
     assert relabel(sp, amb2, p, inner_edges=np.zeros((H, W), bool)).max() == 1
 
