@@ -7,9 +7,8 @@ import numpy as np
 import pytest
 
 from wastseg.edges import _smooth, contour_mask, fill_depth_mm, inner_edges
-from wastseg.labels import padded_box
+from wastseg.labels import nonzero_box, padded_box
 from wastseg.params import EdgeParams
-from wastseg.superpixels import nonzero_box
 
 
 def _depth_and_mask(seed: int) -> tuple[np.ndarray, np.ndarray]:

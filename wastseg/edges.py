@@ -28,7 +28,6 @@ Examples
 --------
 >>> import numpy as np
 >>> from wastseg.params import EdgeParams
-from wastseg.superpixels import nonzero_box
 >>> from wastseg.types import Intrinsics
 >>> depth = np.full((30, 40), 1.15, np.float32); depth[:, 20:] = 1.10  # a 50 mm step
 >>> local = np.zeros((30, 40), np.int32); local[3:27, 3:37] = 1
@@ -43,8 +42,8 @@ import cv2
 import numpy as np
 from numba import njit
 
+from wastseg.labels import nonzero_box
 from wastseg.params import EdgeParams
-from wastseg.superpixels import nonzero_box
 from wastseg.types import MM_PER_M, Intrinsics
 
 #: Robust std of a normal sample from its median absolute deviation.

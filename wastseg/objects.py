@@ -30,7 +30,7 @@ import cv2
 import numpy as np
 from numba import njit
 
-from wastseg.superpixels import nonzero_box
+from wastseg.labels import nonzero_box
 from wastseg.types import MM_PER_M, Intrinsics
 
 #: Height band below the object's top that counts as its top surface, mm.

@@ -34,6 +34,7 @@ import numpy as np
 import scipy.sparse as sparse
 from numba import njit
 
+from wastseg.labels import nonzero_box
 from wastseg.params import SlicParams
 from wastseg.types import MM_PER_M
 
@@ -281,57 +282,6 @@ def adjacency_pairs(labels: np.ndarray) -> np.ndarray:
     base = int(hi.max()) + 1
     code = np.unique(lo * base + hi)
     return np.stack([code // base, code % base], axis=1)
-
-
-def nonzero_box(image: np.ndarray, pad: int) -> tuple[int, int, int, int] | None:
-    """``padded_box(image != 0, pad)`` (:func:`wastseg.labels.padded_box`) in one pass over
-    ``image``, without the boolean temporary.
-
-    Parameters
-    ----------
-    image : (H, W) integer or bool ndarray
-    pad : int
-        Pixels added on every side (the box is clipped to the image).
-
-    Returns
-    -------
-    tuple of int or None
-        ``(y0, y1, x0, x1)``, half-open; None when ``image`` is all 0.
-
-    Examples
-    --------
-    >>> m = np.zeros((5, 6), np.int32); m[2, 3] = 7
-    >>> nonzero_box(m, 1)
-    (1, 4, 2, 5)
-    """
-    y0, y1, x0, x1 = _nonzero_box(np.ascontiguousarray(image))
-    if y1 < 0:
-        return None
-    h, w = image.shape
-    return max(0, y0 - pad), min(h, y1 + pad + 1), max(0, x0 - pad), min(w, x1 + pad + 1)
-
-
-@njit(cache=True, nogil=True)
-def _nonzero_box(image):
-    """First and last row and column holding a nonzero pixel (-1s when there is none)."""
-    h, w = image.shape
-    y0, y1, x0, x1 = -1, -1, w, -1
-    for y in range(h):
-        row = image[y]
-        a = 0
-        while a < w and row[a] == 0:
-            a += 1
-        if a == w:
-            continue
-        b = w - 1
-        while row[b] == 0:
-            b -= 1
-        if y0 < 0:
-            y0 = y
-        y1 = y
-        x0 = min(x0, a)
-        x1 = max(x1, b)
-    return y0, y1, x0, x1
 
 
 # -- internals ------------------------------------------------------------------------------

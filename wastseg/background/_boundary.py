@@ -31,9 +31,8 @@ import cv2
 import numpy as np
 from numba import njit
 
-from wastseg.labels import padded_box
+from wastseg.labels import nonzero_box, padded_box
 from wastseg.params import BackgroundParams
-from wastseg.superpixels import nonzero_box
 
 #: Step test: inner height samples this far (px) inside the pixel along the inward normal.
 EDGE_NEAR_PX: Final = 2.0
