@@ -533,7 +533,9 @@ def _nearest(
                 e = left
                 gap = px - cx[left]
                 left -= 1
-            if gap * scale > best:  # no candidate farther along x can be nearer
+            # no candidate farther along x can be nearer (the margin absorbs float rounding of
+            # the bound against the same term inside Eq. 7)
+            if gap * scale > best * 1.0001:
                 break
             i = order[e]
             d = _eq7(t, i, c, lab, dep, xy, sp_lab, sp_dep, sp_xy, sp_step,
