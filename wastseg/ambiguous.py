@@ -11,12 +11,11 @@ arithmetic):
    ``M_obj = M_local - B^x`` (Eq. 4) has two or more *effective parts* -- connected components
    of the graph of ``M_local`` minus the region with at least ``min_part_superpixels``
    superpixels; otherwise the region grows by its neighbouring superpixels (Eq. 5).
-   With ``rim_close`` (beyond the paper), each step first tries growing the region only into
-   its neighbours on the mask's rim (superpixels holding a contour pixel), one ring, and takes
-   that when it splits: an inner edge
-   usually stops a few pixels short of the contour (Eq. 1 removes the band, and a step
-   detector needs room), and closing that gap splits off a small object before a full
-   expansion swallows it.
+   With ``rim_close`` (beyond the paper, off by default), each step first tries growing the
+   region only into its neighbours on the mask's rim (superpixels holding a contour pixel),
+   one ring, and takes that when it splits: an inner edge usually stops a few pixels short of
+   the contour (Eq. 1 removes the band, and a step detector needs room), and closing that gap
+   splits off a small object before a full expansion swallows it.
 4. With ``shrink`` (beyond the paper) a region that never splits -- typically one that
    swallowed most of the blob when the edge threshold is low -- is shrunk instead: step ``s``
    keeps only its superpixels whose inner-edge density (edge pixels / area) is at least
@@ -26,6 +25,9 @@ arithmetic):
    (f = 1), else 0; ``score_form = "multiplier"`` gives the literal ``(1 - |B_y|/|M|) * y``.
    ``y`` counts the expansion (or shrink) steps taken. A region is accepted as ambiguous when
    ``S >= C``.
+6. With ``joint`` (beyond the paper) the union of the mask's rejected regions is evaluated once
+   more by steps 3-5: an outline seen as several broken pieces of edge can cut an object off
+   only together. Accepted, it is one more ``CandidateRegion`` ("joint of regions ...").
 
 The ambiguous set of a local mask is the union of its accepted regions; the effective parts of
 ``M_local`` minus that set are the *object bodies* (paper §3.4), and smaller parts join the
@@ -263,8 +265,9 @@ def ambiguous_regions(sp: Superpixels, inner_edges: np.ndarray, p: AmbiguousPara
         if p.joint and len(rejected) >= 2:
             # An outline broken into several regions: each alone leaves one part, together
             # they may cut the object off (a stone whose rim edge has gaps).
-            rec, final = evaluate(np.logical_or.reduce(rejected) & ~accepted, cid=len(regions) + 1)
-            if rec.accepted:
+            joint = np.logical_or.reduce(rejected) & ~accepted
+            rec, final = evaluate(joint, cid=len(regions) + 1) if joint.any() else (None, None)
+            if rec is not None and rec.accepted:
                 ids = ", ".join(map(str, rejected_ids))
                 regions.append(replace(rec, reason=f"joint of regions {ids}: {rec.reason}"))
                 accepted |= final
