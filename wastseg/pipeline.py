@@ -43,7 +43,8 @@ from wastseg.ambiguous import Ambiguity, CandidateRegion, ambiguous_regions
 from wastseg.background import foreground
 from wastseg.cache import MISSING, StageCache, stage_key
 from wastseg.edges import depth_edges, inner_edges
-from wastseg.necks import neck_support
+from wastseg.labels import nonzero_box
+from wastseg.necks import SUPPORT_RADIUS_PX, neck_support
 from wastseg.objects import ObjectInstance, objects
 from wastseg.params import Params
 from wastseg.relabel import refine, relabel
@@ -121,9 +122,17 @@ def _relabel(sp: Superpixels, amb: Ambiguity, inner: np.ndarray, p: Any) -> tupl
 def _refine(
     frame: Frame, relabeled: np.ndarray, inner: np.ndarray, ambiguous: np.ndarray, p: Any
 ) -> tuple[Any, ...]:
-    support = neck_support(inner, ambiguous) if p.split_necks else None
-    depth_mm = frame.depth * MM_PER_M if p.join_occluded else None
-    return (refine(relabeled, p, support, depth_mm),)
+    # refine works on the labels' box: the neck support (edges dilated by SUPPORT_RADIUS_PX)
+    # and depth are needed there only, not on the whole frame
+    box = nonzero_box(relabeled, SUPPORT_RADIUS_PX)
+    if box is None:
+        return (refine(relabeled, p),)
+    crop = (slice(box[0], box[1]), slice(box[2], box[3]))
+    support = neck_support(inner[crop], ambiguous[crop]) if p.split_necks else None
+    depth_mm = frame.depth[crop] * MM_PER_M if p.join_occluded else None
+    out = np.zeros(relabeled.shape, np.int32)
+    out[crop] = refine(relabeled[crop], p, support, depth_mm)
+    return (out,)
 
 
 def _objects(frame: Frame, labels: np.ndarray) -> tuple[Any, ...]:
