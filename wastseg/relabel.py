@@ -453,22 +453,6 @@ def _region_spreads(
     )
 
 
-@njit(cache=True, nogil=True, inline="always")
-def _eq7(t, i, c, lab, dep, xy, sp_lab, sp_dep, sp_xy, sp_step,
-         s_lab, s_dep, s_xy, w_lab, w_dep, w_xy, wsum):  # fmt: skip
-    """Eq. 7: the weighted distance of pixel ``t`` of region ``c`` to superpixel row ``i``."""
-    a0 = lab[t, 0] - sp_lab[i, 0]
-    a1 = lab[t, 1] - sp_lab[i, 1]
-    a2 = lab[t, 2] - sp_lab[i, 2]
-    d_lab = np.sqrt(a0 * a0 + a1 * a1 + a2 * a2) / s_lab[c]
-    d_dep = abs(dep[t] - sp_dep[i]) / s_dep[c]
-    b0 = xy[t, 0] - sp_xy[i, 0]
-    b1 = xy[t, 1] - sp_xy[i, 1]
-    sxy = s_xy[c] if s_xy[c] > 0 else sp_step[i]
-    d_xy = np.sqrt(b0 * b0 + b1 * b1) / sxy
-    return (w_lab * d_lab + w_dep * d_dep + w_xy * d_xy) / wsum
-
-
 @njit(cache=True, nogil=True)
 def _nearest(
     pix_comp, lab, dep, xy, cand_ptr, cand, sp_lab, sp_dep, sp_xy, sp_step,
@@ -521,8 +505,17 @@ def _nearest(
         scale = w_xy / (s_max[c] * wsum)
         if t > 0 and pix_comp[t - 1] == c:  # the previous pixel's answer: a tight bound early
             i = out[t - 1]
-            best = _eq7(t, i, c, lab, dep, xy, sp_lab, sp_dep, sp_xy, sp_step,
-                        s_lab, s_dep, s_xy, w_lab, w_dep, w_xy, wsum)  # fmt: skip
+            # Eq. 7 written out twice here: as an inlined numba function it ran 2.6x slower
+            a0 = lab[t, 0] - sp_lab[i, 0]
+            a1 = lab[t, 1] - sp_lab[i, 1]
+            a2 = lab[t, 2] - sp_lab[i, 2]
+            d_lab = np.sqrt(a0 * a0 + a1 * a1 + a2 * a2) / s_lab[c]
+            d_dep = abs(dep[t] - sp_dep[i]) / s_dep[c]
+            b0 = xy[t, 0] - sp_xy[i, 0]
+            b1 = xy[t, 1] - sp_xy[i, 1]
+            sxy = s_xy[c] if s_xy[c] > 0 else sp_step[i]
+            d_xy = np.sqrt(b0 * b0 + b1 * b1) / sxy
+            best = (w_lab * d_lab + w_dep * d_dep + w_xy * d_xy) / wsum
             arg = i
         while left >= a or right < b:
             if right < b and (left < a or cx[right] - px <= px - cx[left]):
@@ -535,11 +528,19 @@ def _nearest(
                 left -= 1
             # no candidate farther along x can be nearer (the margin absorbs float rounding of
             # the bound against the same term inside Eq. 7)
-            if gap * scale > best * 1.0001:
+            if gap * scale > best * np.float32(1.0001):
                 break
             i = order[e]
-            d = _eq7(t, i, c, lab, dep, xy, sp_lab, sp_dep, sp_xy, sp_step,
-                     s_lab, s_dep, s_xy, w_lab, w_dep, w_xy, wsum)  # fmt: skip
+            a0 = lab[t, 0] - sp_lab[i, 0]
+            a1 = lab[t, 1] - sp_lab[i, 1]
+            a2 = lab[t, 2] - sp_lab[i, 2]
+            d_lab = np.sqrt(a0 * a0 + a1 * a1 + a2 * a2) / s_lab[c]
+            d_dep = abs(dep[t] - sp_dep[i]) / s_dep[c]
+            b0 = xy[t, 0] - sp_xy[i, 0]
+            b1 = xy[t, 1] - sp_xy[i, 1]
+            sxy = s_xy[c] if s_xy[c] > 0 else sp_step[i]
+            d_xy = np.sqrt(b0 * b0 + b1 * b1) / sxy
+            d = (w_lab * d_lab + w_dep * d_dep + w_xy * d_xy) / wsum
             if d < best or (d == best and i < arg):
                 best = d
                 arg = i
