@@ -132,12 +132,6 @@ def relabel(
     return labels
 
 
-#: How far (px) a superpixel's depth plane may reach beyond the depths it holds: at 2 the
-#: development pool's complex raw P is 0.725 (0 px: 0.657, unclipped: 0.756); at 3 a flat
-#: stone 30 mm below a plank loses part of its core to the plank (a known-answer test).
-PLANE_REACH_PX = 2.0
-
-
 def _plane_residual(
     sp: Superpixels,
     crop: tuple[slice, slice],
@@ -151,10 +145,9 @@ def _plane_residual(
     The plane is the least-squares fit of depth on image position over the superpixel's pixels
     (the smoothed, hole-filled depth), centred on its mean: a superpixel on a tilted face
     predicts the face's depth a few pixels away, where its mean depth alone can be 20 mm off
-    (a box seen obliquely). The prediction is clipped to the depths the superpixel holds,
-    widened by its slope over :data:`PLANE_REACH_PX`: a superpixel on the smeared step beside
-    a stone would otherwise extrapolate its ramp into the stone. A superpixel too thin to fix
-    a plane keeps its mean.
+    (a box seen obliquely). The prediction is clipped to the depths the superpixel holds: a
+    superpixel on the smeared step beside a stone would otherwise extrapolate its ramp into
+    the stone. A superpixel too thin to fix a plane keeps its mean.
     """
     used = np.zeros(sp.n + 1, np.bool_)
     used[nearest + 1] = True
@@ -173,8 +166,7 @@ def _plane_residual(
     safe = np.where(ok, det, 1.0)
     gx = np.where(ok, (syy * sxz - sxy * syz) / safe, 0.0)
     gy = np.where(ok, (sxx * syz - sxy * sxz) / safe, 0.0)
-    reach = np.sqrt(gx * gx + gy * gy) * PLANE_REACH_PX
-    return _residuals(nearest + 1, ys, xs, dep, cx, cy, cz, gx, gy, z_min - reach, z_max + reach)
+    return _residuals(nearest + 1, ys, xs, dep, cx, cy, cz, gx, gy, z_min, z_max)
 
 
 @njit(cache=True, nogil=True)
