@@ -149,9 +149,8 @@ def _plane_residual(
     superpixel on the smeared step beside a stone would otherwise extrapolate its ramp into
     the stone. A superpixel too thin to fix a plane keeps its mean.
     """
-    used = np.zeros(sp.n + 1, np.bool_)
+    used = np.zeros(sp.n + 1, np.bool_)  # by superpixel id; id 0 (background) stays False
     used[nearest + 1] = True
-    used[0] = False
     m = _plane_moments(sp.labels[crop], sp.pixel_depth_mm, used)
     count = np.maximum(m[0], 1.0)
     cx, cy, cz = m[1] / count, m[2] / count, m[3] / count
