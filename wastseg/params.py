@@ -432,6 +432,34 @@ class RefineParams(StageParams):
         help="a piece cut off from the rest of its label, this big, is an object of its own "
         "(0 = off: it joins a neighbour, the paper)",
     )
+    edge_piece_max_px: int = param(
+        400,
+        min=0,
+        max=100000,
+        unit="px",
+        help="a piece that depth edges cut off a segment, smaller than this, on the segment's "
+        "rim or at another height, is an object of its own (0 = off; beyond the paper)",
+    )
+    edge_piece_min_px: int = param(
+        10, min=1, max=5000, unit="px", help="smallest edge piece that becomes an object"
+    )
+    edge_piece_rim_share: float = param(
+        0.15,
+        min=0.0,
+        max=1.0,
+        step=0.05,
+        help="an edge piece is on the rim when more than this share of a 2 px ring round it "
+        "is background (1 = rim test off)",
+    )
+    edge_piece_step_mm: float = param(
+        15.0,
+        min=0.0,
+        max=500.0,
+        step=0.5,
+        unit="mm",
+        help="an edge piece this far above or below the segment beside it is another object "
+        "(0 = height test off)",
+    )
     split_necks: bool = param(
         True,
         help="cut a piece off a segment where its outline pinches along inner edges or "
@@ -657,6 +685,7 @@ PAPER_PRESET: Final[dict[str, Any]] = {
     "relabel.new_body_px": 0,
     "relabel.new_body_step_mm": 0.0,
     "refine.keep_piece_px": 0,
+    "refine.edge_piece_max_px": 0,
     "refine.split_necks": False,
     "refine.join_occluded": False,
 }

@@ -47,6 +47,7 @@ from wastseg.labels import nonzero_box
 from wastseg.necks import SUPPORT_RADIUS_PX, neck_support
 from wastseg.objects import ObjectInstance, objects
 from wastseg.params import Params
+from wastseg.pieces import RIM_RING_PX
 from wastseg.relabel import refine, relabel
 from wastseg.superpixels import Superpixels, superpixels
 from wastseg.types import MM_PER_M, Frame
@@ -120,18 +121,24 @@ def _relabel(sp: Superpixels, amb: Ambiguity, inner: np.ndarray, p: Any) -> tupl
 
 
 def _refine(
-    frame: Frame, relabeled: np.ndarray, inner: np.ndarray, ambiguous: np.ndarray, p: Any
+    frame: Frame,
+    relabeled: np.ndarray,
+    edges: np.ndarray,
+    inner: np.ndarray,
+    ambiguous: np.ndarray,
+    p: Any,
 ) -> tuple[Any, ...]:
-    # refine works on the labels' box: the neck support (edges dilated by SUPPORT_RADIUS_PX)
-    # and depth are needed there only, not on the whole frame
-    box = nonzero_box(relabeled, SUPPORT_RADIUS_PX)
+    # refine works on the labels' box: the neck support (edges dilated by SUPPORT_RADIUS_PX),
+    # the edge pieces' rim ring (RIM_RING_PX) and depth are needed there only
+    box = nonzero_box(relabeled, max(SUPPORT_RADIUS_PX, RIM_RING_PX))
     if box is None:
         return (refine(relabeled, p),)
     crop = (slice(box[0], box[1]), slice(box[2], box[3]))
     support = neck_support(inner[crop], ambiguous[crop]) if p.split_necks else None
-    depth_mm = frame.depth[crop] * MM_PER_M if p.join_occluded else None
+    need_depth = p.join_occluded or p.edge_piece_max_px > 0
+    depth_mm = frame.depth[crop] * MM_PER_M if need_depth else None
     out = np.zeros(relabeled.shape, np.int32)
-    out[crop] = refine(relabeled[crop], p, support, depth_mm)
+    out[crop] = refine(relabeled[crop], p, support, depth_mm, edges[crop])
     return (out,)
 
 
@@ -169,7 +176,7 @@ STAGES: tuple[Stage, ...] = (
         "refine",
         _refine,
         "refine",
-        ("frame", "relabeled", "inner_edges", "ambiguous"),
+        ("frame", "relabeled", "depth_edges", "inner_edges", "ambiguous"),
         ("labels",),
     ),
     Stage("objects", _objects, None, ("frame", "labels"), ("objects",)),

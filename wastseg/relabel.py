@@ -30,6 +30,7 @@ from wastseg.labels import consecutive
 from wastseg.necks import split_necks
 from wastseg.occlusion import join_occluded
 from wastseg.params import RefineParams, RelabelParams
+from wastseg.pieces import split_edge_pieces
 from wastseg.superpixels import Superpixels
 
 #: 4-neighbourhood structuring element.
@@ -343,8 +344,10 @@ def refine(
     p: RefineParams,
     neck_support: np.ndarray | None = None,
     depth_mm: np.ndarray | None = None,
+    edges: np.ndarray | None = None,
 ) -> np.ndarray:
-    """Give isolated fragments their neighbours' label; split necks; make labels consecutive.
+    """Give isolated fragments their neighbours' label; split necks and edge pieces; make
+    labels consecutive.
 
     A fragment is a 4-connected piece of one label that is not the label's largest piece, or
     is smaller than ``min_fragment_px``; it takes the label most common on its outer boundary
@@ -353,7 +356,10 @@ def refine(
     fragment: it gets a label of its own (pixels relabeled to a body they do not touch). A
     fragment without labelled neighbours keeps its label. Two passes settle fragments that
     only touch other fragments. Then, with ``p.split_necks`` and a ``neck_support``, segments
-    are cut where their outline pinches (:func:`wastseg.necks.split_necks`).
+    are cut where their outline pinches (:func:`wastseg.necks.split_necks`). Last, with
+    ``p.edge_piece_max_px > 0``, ``edges`` and ``depth_mm``, small pieces that depth edges cut
+    off a segment's rim or at another height get labels of their own
+    (:func:`wastseg.pieces.split_edge_pieces`).
 
     Parameters
     ----------
@@ -365,6 +371,8 @@ def refine(
     depth_mm : (H, W) float ndarray, optional
         Depth in mm (0 = unknown); with ``p.join_occluded``, the two parts of an object that
         another lies across get one label (:func:`wastseg.occlusion.join_occluded`).
+    edges : (H, W) bool ndarray, optional
+        The depth edge map E_m, for the edge pieces; None: no edge pieces.
 
     Returns
     -------
@@ -394,6 +402,9 @@ def refine(
     if p.join_occluded and depth_mm is not None:
         work = join_occluded(work, np.asarray(depth_mm)[crop], p)
     out[crop] = work
+    if p.edge_piece_max_px > 0 and edges is not None and depth_mm is not None:
+        # on the whole image, not the labels' box: the rim test's ring reaches 2 px beyond
+        out = split_edge_pieces(out, edges, depth_mm, p)
     return consecutive(out)
 
 
