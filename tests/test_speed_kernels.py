@@ -9,7 +9,7 @@ import scipy.sparse as sparse
 
 from wastseg.background._boundary import _rim_votes, _sobel_at
 from wastseg.background._foreground import _hysteresis, _label
-from wastseg.superpixels import LAB8_TO_LAB, _feature_crop, _symmetric_csr
+from wastseg.superpixels import LAB8_TO_LAB, _feature_crop, _symmetric_csr, _unique_codes
 
 
 @pytest.mark.parametrize("shape", [(2, 2), (3, 7), (9, 5), (31, 40)])
@@ -84,6 +84,16 @@ def test_symmetric_csr_is_scipys_canonical_csr() -> None:
     indptr, indices = _symmetric_csr(codes, n)
     np.testing.assert_array_equal(indptr, ref.indptr)
     np.testing.assert_array_equal(indices, ref.indices)
+
+
+@pytest.mark.parametrize("n", [2, 3, 17, 60])
+def test_unique_codes_is_numpys_unique(n: int) -> None:
+    rng = np.random.default_rng(n)
+    for m in (0, 1, 5, 400):
+        a = rng.integers(1, n, m)
+        b = a + rng.integers(1, n + 1 - a)  # a < b <= n, repeats and any order
+        codes = (a * (n + 1) + b).astype(np.int64)
+        np.testing.assert_array_equal(_unique_codes(codes, n), np.unique(codes))
 
 
 @pytest.mark.parametrize("sigma", [0.0, 1.0])

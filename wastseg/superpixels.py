@@ -400,9 +400,10 @@ def _slic(lab, depth_mm, wd, region, seeds_y, seeds_x, seed_region, step, compac
     Returns the raw centre index per pixel (-1 outside every region or never reached).
 
     The four features are first copied to four float64 planes (exact: the float32 values,
-    ``wd * depth`` rounded to float32 as before), and every window row is done in two loops:
-    the distances of the whole row, branch-free over contiguous planes (which the compiler
-    vectorises; the same expression, value for value), then the comparisons.
+    ``wd * depth`` rounded to float32 as before), and every window row is one branch-free
+    loop over contiguous planes (which the compiler vectorises): the distance, the same
+    expression value for value, compared with the float32 best so far and selected, not
+    branched on. The centres' update after the last assignment is skipped (nothing reads it).
     """
     h, w = region.shape
     feat = np.empty((4, h, w), np.float64)
@@ -424,8 +425,7 @@ def _slic(lab, depth_mm, wd, region, seeds_y, seeds_x, seed_region, step, compac
     dist = np.empty((h, w), np.float32)
     sums = np.zeros((k, 6), np.float64)
     counts = np.zeros(k, np.int64)
-    row = np.empty(w, np.float64)
-    for _ in range(max_iter):
+    for it in range(max_iter):
         dist[:] = np.inf
         for i in range(k):
             s = step[i]
@@ -441,19 +441,19 @@ def _slic(lab, depth_mm, wd, region, seeds_y, seeds_x, seed_region, step, compac
             for y in range(ya, yb):
                 dy2 = (y - yi) ** 2
                 g0, g1, g2, g3 = f0[y, xa:xb], f1[y, xa:xb], f2[y, xa:xb], f3[y, xa:xb]
+                rr, dr, lr = region[y, xa:xb], dist[y, xa:xb], label[y, xa:xb]
                 for t in range(m):
                     t0 = g0[t] - c0
                     t1 = g1[t] - c1
                     t2 = g2[t] - c2
                     t3 = g3[t] - c3
-                    row[t] = (
-                        ((t + xa - ci) ** 2 + dy2) * wsp + t0 * t0 + t1 * t1 + t2 * t2 + t3 * t3
-                    )
-                rr, dr, lr = region[y, xa:xb], dist[y, xa:xb], label[y, xa:xb]
-                for t in range(m):
-                    if rr[t] == r and row[t] < dr[t]:
-                        dr[t] = row[t]
-                        lr[t] = i
+                    d = ((t + xa - ci) ** 2 + dy2) * wsp + t0 * t0 + t1 * t1 + t2 * t2 + t3 * t3
+                    o = dr[t]
+                    better = (rr[t] == r) & (d < o)
+                    dr[t] = np.float32(d) if better else o
+                    lr[t] = np.int32(i) if better else lr[t]
+        if it == max_iter - 1:  # the centres' last update would be read by no assignment
+            break
         sums[:] = 0.0
         counts[:] = 0
         _centre_sums(label, f0, f1, f2, f3, sums, counts)
@@ -660,7 +660,42 @@ def _accumulate(labels, n, local, lab, depth_mm):
                 x += 1
             sums[i, 0], sums[i, 1], sums[i, 2], sums[i, 3] = s0, s1, s2, s3
             sums[i, 4], sums[i, 5], sums[i, 6] = s4, s5, s6
-    return sums, region, np.unique(codes[:m])
+    return sums, region, _unique_codes(codes[:m], n)
+
+
+@njit(cache=True, nogil=True)
+def _unique_codes(codes, n):
+    """``np.unique(codes)`` for codes ``a * (n + 1) + b``, 1 <= a < b <= n: a counting sort
+    by ``a``, then each ``a``'s few ``b`` sorted and deduplicated in place (no sort of all
+    the codes)."""
+    m = codes.shape[0]
+    start = np.zeros(n + 2, np.int64)
+    for e in range(m):
+        start[codes[e] // (n + 1) + 1] += 1
+    for a in range(1, n + 2):
+        start[a] += start[a - 1]
+    fill = start[: n + 1].copy()
+    b = np.empty(m, np.int64)
+    for e in range(m):
+        a = codes[e] // (n + 1)
+        b[fill[a]] = codes[e] % (n + 1)
+        fill[a] += 1
+    out = np.empty(m, np.int64)
+    k = 0
+    for a in range(1, n + 1):
+        lo, hi = start[a], start[a + 1]
+        for i in range(lo + 1, hi):  # insertion sort: a superpixel has a handful of neighbours
+            v = b[i]
+            j = i - 1
+            while j >= lo and b[j] > v:
+                b[j + 1] = b[j]
+                j -= 1
+            b[j + 1] = v
+        for i in range(lo, hi):
+            if i == lo or b[i] != b[i - 1]:
+                out[k] = a * (n + 1) + b[i]
+                k += 1
+    return out[:k]
 
 
 @njit(cache=True, nogil=True)
