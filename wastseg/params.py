@@ -460,6 +460,34 @@ class RefineParams(StageParams):
         help="an edge piece this far above or below the segment beside it is another object "
         "(0 = height test off)",
     )
+    merge_surfaces: bool = param(
+        True,
+        help="join touching segments whose common boundary crosses no depth edge, step or "
+        "crease: one surface (beyond the paper)",
+    )
+    merge_max_edge_share: float = param(
+        0.4,
+        min=0.0,
+        max=1.0,
+        step=0.05,
+        help="one surface: share of the common boundary on depth edges, at most",
+    )
+    merge_max_step_mm: float = param(
+        5.0,
+        min=0.0,
+        max=100.0,
+        step=0.5,
+        unit="mm",
+        help="one surface: median depth step across the common boundary, at most",
+    )
+    merge_max_angle_deg: float = param(
+        20.0,
+        min=0.0,
+        max=90.0,
+        step=1.0,
+        unit="deg",
+        help="one surface: angle between the two sides' planes along the boundary, at most",
+    )
     split_necks: bool = param(
         True,
         help="cut a piece off a segment where its outline pinches along inner edges or "
@@ -685,6 +713,7 @@ PAPER_PRESET: Final[dict[str, Any]] = {
     "relabel.new_body_px": 0,
     "relabel.new_body_step_mm": 0.0,
     "refine.keep_piece_px": 0,
+    "refine.merge_surfaces": False,
     "refine.edge_piece_max_px": 0,
     "refine.split_necks": False,
     "refine.join_occluded": False,

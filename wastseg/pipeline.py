@@ -135,10 +135,11 @@ def _refine(
         return (refine(relabeled, p),)
     crop = (slice(box[0], box[1]), slice(box[2], box[3]))
     support = neck_support(inner[crop], ambiguous[crop]) if p.split_necks else None
-    need_depth = p.join_occluded or p.edge_piece_max_px > 0
+    need_depth = p.join_occluded or p.edge_piece_max_px > 0 or p.merge_surfaces
     depth_mm = frame.depth[crop] * MM_PER_M if need_depth else None
     out = np.zeros(relabeled.shape, np.int32)
-    out[crop] = refine(relabeled[crop], p, support, depth_mm, edges[crop])
+    focal = 0.5 * (frame.intrinsics.fx + frame.intrinsics.fy)
+    out[crop] = refine(relabeled[crop], p, support, depth_mm, edges[crop], focal)
     return (out,)
 
 

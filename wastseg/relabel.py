@@ -32,6 +32,7 @@ from wastseg.occlusion import join_occluded
 from wastseg.params import RefineParams, RelabelParams
 from wastseg.pieces import split_edge_pieces
 from wastseg.superpixels import Superpixels
+from wastseg.surfaces import merge_surfaces
 
 #: 4-neighbourhood structuring element.
 CROSS = np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], np.uint8)
@@ -345,9 +346,10 @@ def refine(
     neck_support: np.ndarray | None = None,
     depth_mm: np.ndarray | None = None,
     edges: np.ndarray | None = None,
+    focal_px: float | None = None,
 ) -> np.ndarray:
-    """Give isolated fragments their neighbours' label; split necks and edge pieces; make
-    labels consecutive.
+    """Give isolated fragments their neighbours' label; split necks and edge pieces; join
+    segments of one surface; make labels consecutive.
 
     A fragment is a 4-connected piece of one label that is not the label's largest piece, or
     is smaller than ``min_fragment_px``; it takes the label most common on its outer boundary
@@ -359,7 +361,10 @@ def refine(
     are cut where their outline pinches (:func:`wastseg.necks.split_necks`). Last, with
     ``p.edge_piece_max_px > 0``, ``edges`` and ``depth_mm``, small pieces that depth edges cut
     off a segment's rim or at another height get labels of their own
-    (:func:`wastseg.pieces.split_edge_pieces`).
+    (:func:`wastseg.pieces.split_edge_pieces`). Last, with ``p.merge_surfaces``, ``edges``,
+    ``depth_mm`` and ``focal_px``, touching segments of one surface are joined
+    (:func:`wastseg.surfaces.merge_surfaces`): a piece cut off one segment joins the
+    neighbour it continues.
 
     Parameters
     ----------
@@ -372,7 +377,9 @@ def refine(
         Depth in mm (0 = unknown); with ``p.join_occluded``, the two parts of an object that
         another lies across get one label (:func:`wastseg.occlusion.join_occluded`).
     edges : (H, W) bool ndarray, optional
-        The depth edge map E_m, for the edge pieces; None: no edge pieces.
+        The depth edge map E_m, for one-surface joins and edge pieces; None: neither.
+    focal_px : float, optional
+        Focal length in pixels, for one-surface joins; None: no joins.
 
     Returns
     -------
@@ -405,6 +412,8 @@ def refine(
     if p.edge_piece_max_px > 0 and edges is not None and depth_mm is not None:
         # on the whole image, not the labels' box: the rim test's ring reaches 2 px beyond
         out = split_edge_pieces(out, edges, depth_mm, p)
+    if p.merge_surfaces and edges is not None and depth_mm is not None and focal_px:
+        out = merge_surfaces(out, edges, depth_mm, focal_px, p)
     return consecutive(out)
 
 

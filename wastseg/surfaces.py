@@ -1,0 +1,188 @@
+"""Join touching segments that are one surface (beyond the paper; docs/algorithm.md, "One
+surface").
+
+An accepted ambiguous region can cover most of an object: a plank tilted across stones, whose
+inner edges at both ends start regions that the joint evaluation accepts. The relabeling then
+shares the plank out among the bodies left inside it, in bands of depth, and the plank comes
+out as three or four segments whose common boundaries cross no depth edge. Two objects that
+touch meet at a depth step or a crease, and the depth edge map E_m runs along it.
+
+Two segments are joined when their common boundary (pairs of 4-adjacent pixels, one of each)
+is at least :data:`MIN_BOUNDARY_PX` long and
+
+- at most ``merge_max_edge_share`` of its pairs touch E_m (dilated by one pixel),
+- the median depth step across it, over the pairs with depth on both sides, is at most
+  ``merge_max_step_mm``, and
+- the least-squares planes of the two segments' pixels within :data:`BAND_PX` of it (in
+  metric units: the slopes are scaled by the focal length and the boundary's depth) meet at an
+  angle of at most ``merge_max_angle_deg``: one surface bends little across a boundary, while
+  a box's top and the side of the box on it meet at a crease that the edge map may have missed.
+
+The decisions use the segments as they are; joins are transitive. The new labels are not
+consecutive.
+
+Examples
+--------
+>>> import numpy as np
+>>> from wastseg.params import RefineParams
+>>> labels = np.zeros((20, 30), np.int32); labels[4:16, 3:15] = 1; labels[4:16, 15:27] = 2
+>>> depth = np.full(labels.shape, 1200.0); depth[4:16, 3:27] = 1150.0  # one flat top
+>>> edges = np.zeros(labels.shape, bool)
+>>> out = merge_surfaces(labels, edges, depth, 575.0, RefineParams())
+>>> sorted(np.unique(out).tolist())
+[0, 1]
+>>> edges[4:16, 15] = True  # a depth edge along the boundary: two objects
+>>> sorted(np.unique(merge_surfaces(labels, edges, depth, 575.0, RefineParams())).tolist())
+[0, 1, 2]
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from wastseg.params import RefineParams
+
+#: Shortest common boundary (4-adjacent pixel pairs) that is looked at.
+MIN_BOUNDARY_PX = 8
+#: Fewest pairs with depth on both sides for the step test.
+MIN_STEP_PAIRS = 4
+#: Width (px, Chebyshev) of the band on each side of the boundary whose planes are compared.
+BAND_PX = 5
+#: Fewest pixels with depth on each side for a plane.
+MIN_PLANE_PX = 10
+
+
+def merge_surfaces(
+    labels: np.ndarray,
+    edges: np.ndarray,
+    depth_mm: np.ndarray,
+    focal_px: float,
+    p: RefineParams,
+) -> np.ndarray:
+    """Join touching segments whose common boundary crosses no depth edge, step or crease.
+
+    Parameters
+    ----------
+    labels : (H, W) integer ndarray
+        0 = background.
+    edges : (H, W) bool ndarray
+        The depth edge map E_m.
+    depth_mm : (H, W) float ndarray
+        Depth in mm, 0 = unknown.
+    focal_px : float
+        Focal length in pixels (turns a plane's slope per pixel into a metric slope).
+    p : RefineParams
+        ``merge_surfaces``, ``merge_max_edge_share``, ``merge_max_step_mm`` and
+        ``merge_max_angle_deg``.
+
+    Returns
+    -------
+    (H, W) int32 ndarray
+        Each joined group takes its smallest label; other labels are unchanged.
+
+    Raises
+    ------
+    ValueError
+        If the shapes differ.
+    """
+    labels = np.asarray(labels)
+    if np.shape(edges) != labels.shape or np.shape(depth_mm) != labels.shape:
+        raise ValueError(
+            f"`labels` {labels.shape}, `edges` {np.shape(edges)} and `depth_mm` "
+            f"{np.shape(depth_mm)} must have one shape"
+        )
+    out = labels.astype(np.int32, copy=True)
+    if not p.merge_surfaces or out.max() < 2:
+        return out
+    z = np.asarray(depth_mm, np.float64)
+    near_edge = cv2.dilate(np.ascontiguousarray(edges, np.uint8), np.ones((3, 3), np.uint8)) > 0
+    pairs = _boundary_pairs(out, near_edge, z)
+    if pairs is None:
+        return out
+    code, on_edge, za, zb, ys, xs = pairs
+    n = int(out.max()) + 1
+    groups, inverse, counts = np.unique(code, return_inverse=True, return_counts=True)
+    share = np.bincount(inverse, on_edge, len(groups)) / counts
+    order = np.argsort(inverse, kind="stable")
+    starts = np.concatenate([[0], np.cumsum(counts)])
+    parent = np.arange(n)
+
+    def root(x: int) -> int:
+        while parent[x] != x:
+            x = parent[x]
+        return x
+
+    for g in np.flatnonzero((counts >= MIN_BOUNDARY_PX) & (share <= p.merge_max_edge_share)):
+        idx = order[starts[g] : starts[g + 1]]
+        a, b = za[idx], zb[idx]
+        ok = (a > 0) & (b > 0)
+        if np.count_nonzero(ok) < MIN_STEP_PAIRS:
+            continue
+        if np.median(np.abs(a[ok] - b[ok])) > p.merge_max_step_mm:
+            continue
+        u, v = divmod(int(groups[g]), n)
+        angle = _crease_deg(out, z, ys[idx], xs[idx], u, v, focal_px / np.median(a[ok]))
+        if angle is None or angle > p.merge_max_angle_deg:
+            continue
+        ru, rv = root(u), root(v)
+        if ru != rv:
+            parent[max(ru, rv)] = min(ru, rv)
+    if (parent == np.arange(n)).all():
+        return out
+    lut = np.array([root(x) for x in range(n)], np.int32)
+    return lut[out]
+
+
+def _boundary_pairs(
+    labels: np.ndarray, near_edge: np.ndarray, z: np.ndarray
+) -> tuple[np.ndarray, ...] | None:
+    """Every pair of 4-adjacent pixels of two different segments: the pair's code
+    ``min * n + max``, whether it touches an edge, both depths and the first pixel's y, x."""
+    n = int(labels.max()) + 1
+    parts = []
+    for dy, dx in ((0, 1), (1, 0)):
+        a = labels[: labels.shape[0] - dy, : labels.shape[1] - dx]
+        b = labels[dy:, dx:]
+        ys, xs = np.nonzero((a != b) & (a > 0) & (b > 0))
+        if ys.size == 0:
+            continue
+        la, lb = a[ys, xs].astype(np.int64), b[ys, xs].astype(np.int64)
+        code = np.minimum(la, lb) * n + np.maximum(la, lb)
+        on_edge = near_edge[ys, xs] | near_edge[ys + dy, xs + dx]
+        parts.append((code, on_edge, z[ys, xs], z[ys + dy, xs + dx], ys, xs))
+    if not parts:
+        return None
+    return tuple(np.concatenate(c) for c in zip(*parts, strict=True))
+
+
+def _crease_deg(
+    labels: np.ndarray,
+    z: np.ndarray,
+    ys: np.ndarray,
+    xs: np.ndarray,
+    u: int,
+    v: int,
+    per_mm: float,
+) -> float | None:
+    """Angle (deg) between the planes of segments u and v within BAND_PX of the boundary
+    pixels (ys, xs); None if a side has too few pixels with depth. ``per_mm`` is pixels per
+    mm at the boundary's depth (focal / depth)."""
+    h, w = labels.shape
+    y0, y1 = max(int(ys.min()) - BAND_PX, 0), min(int(ys.max()) + BAND_PX + 2, h)
+    x0, x1 = max(int(xs.min()) - BAND_PX, 0), min(int(xs.max()) + BAND_PX + 2, w)
+    seed = np.zeros((y1 - y0, x1 - x0), np.uint8)
+    seed[ys - y0, xs - x0] = 1
+    k = 2 * BAND_PX + 1
+    band = cv2.dilate(seed, np.ones((k, k), np.uint8)) > 0
+    lab, zz = labels[y0:y1, x0:x1], z[y0:y1, x0:x1]
+    normals = []
+    for label in (u, v):
+        py, px = np.nonzero(band & (lab == label) & (zz > 0))
+        if py.size < MIN_PLANE_PX:
+            return None
+        design = np.column_stack([px, py, np.ones(py.size)]).astype(np.float64)
+        coef = np.linalg.lstsq(design, zz[py, px], rcond=None)[0]
+        normals.append(np.array([-coef[0] * per_mm, -coef[1] * per_mm, 1.0]))
+    cos = normals[0] @ normals[1] / (np.linalg.norm(normals[0]) * np.linalg.norm(normals[1]))
+    return float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
