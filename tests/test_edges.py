@@ -181,6 +181,29 @@ def test_one_pass_seeds_equal_the_whole_image_detectors(seed: int, kw: dict) -> 
         np.testing.assert_array_equal(w3, cw)
 
 
+@pytest.mark.parametrize("seed", [0, 1])
+@pytest.mark.parametrize("thin", [True, False])
+def test_one_pass_seeds_equal_the_whole_image_detectors_at_the_image_border(
+    seed: int, thin: bool
+) -> None:
+    # masks reaching every side of the image: the row kernels' first and last columns
+    from edges_reference import creases, steps
+
+    from wastseg.edges import _seeds, _step_levels
+
+    p = EdgeParams(method="step", thin=thin, normal_angle_deg=20.0, step_mm=6.0, step_low_mm=3.0)
+    sm, key = _rough_scene(seed)
+    key = np.where(key < 0, -1, 1 + (np.arange(W) >= 44)).astype(np.int32)
+    key[:, 0] = np.where(key[:, 0] > 0, 3, -1)  # one-pixel runs at the left border
+    sigma = 0.7
+    strong, weak = steps(sm, key, sigma, p)
+    cs, cw = creases(sm, key, K.fx, p)
+    s2, w2 = _seeds(sm, key, K.fx, p, _step_levels(sigma, p))
+    assert (strong | cs)[:, [0, 1, -2, -1]].any() or (weak | cw)[:, [0, 1, -2, -1]].any()
+    np.testing.assert_array_equal(s2, strong | cs)
+    np.testing.assert_array_equal(w2, weak | cw)
+
+
 def test_noise_samples_equal_the_numpy_second_differences() -> None:
     from wastseg.edges import _second_differences
 

@@ -447,63 +447,139 @@ def _seeds(
 
 
 @njit(cache=True, nogil=True)
-def _step_row(sm, key, r, y, out):
+def _row_runs(key, y, ra, rb):
+    """The runs ``[ra[i], rb[i])`` of ``key > 0`` along row ``y``; returns their number."""
+    w = key.shape[1]
+    row = key[y]
+    n = 0
+    x = 0
+    while x < w:
+        if row[x] <= 0:
+            x += 1
+            continue
+        ra[n] = x
+        while x < w and row[x] > 0:
+            x += 1
+        rb[n] = x
+        n += 1
+    return n
+
+
+@njit(cache=True, nogil=True)
+def _step_row(sm, key, r, y, out, ra, rb, nr):
     """Row ``y`` of the per-direction step response (``tests/edges_reference.py``) into
     ``out`` (4, W), which must be zero: |d(+r) - d(-r)| - |d(+2r) - d(+r)| - |d(-r) - d(-2r)|,
-    all four samples in one mask."""
+    all four samples in one mask; only the runs ``ra``, ``rb`` (``nr`` of them) of
+    ``key > 0`` are visited. Each run is one branch-free loop per direction over contiguous
+    rows (which the compiler vectorises; the same float32 expression, value for value)."""
     h, w = sm.shape
-    for x in range(w):
-        k = key[y, x]
-        if k <= 0:
+    kr = key[y]
+    for q in range(4):
+        dy = DIRS[q, 0]
+        dx = DIRS[q, 1]
+        if y - 2 * r * dy < 0 or y + 2 * r * dy >= h:
             continue
-        for q in range(4):
-            dy = DIRS[q, 0]
-            dx = DIRS[q, 1]
-            ya, xa = y - 2 * r * dy, x - 2 * r * dx
-            yb, xb = y + 2 * r * dy, x + 2 * r * dx
-            if ya < 0 or yb < 0 or ya >= h or yb >= h or xa < 0 or xb < 0 or xa >= w or xb >= w:
+        e = 2 * r * abs(dx)  # the columns whose samples all lie in the image
+        oa = -2 * r * dx  # column offsets of the samples at -2r and -r (+r, +2r: negated)
+        o1 = -r * dx
+        ka, k1 = key[y - 2 * r * dy], key[y - r * dy]
+        k2, kb = key[y + r * dy], key[y + 2 * r * dy]
+        sa, s1 = sm[y - 2 * r * dy], sm[y - r * dy]
+        s2, sb = sm[y + r * dy], sm[y + 2 * r * dy]
+        for i in range(nr):
+            lo = max(ra[i], e)
+            hi = min(rb[i], w - e)
+            if hi <= lo:
                 continue
-            y1, x1 = y - r * dy, x - r * dx
-            y2, x2 = y + r * dy, x + r * dx
-            if key[ya, xa] != k or key[y1, x1] != k or key[y2, x2] != k or key[yb, xb] != k:
+            kc, oq = kr[lo:hi], out[q, lo:hi]
+            kav, k1v = ka[lo + oa : hi + oa], k1[lo + o1 : hi + o1]
+            k2v, kbv = k2[lo - o1 : hi - o1], kb[lo - oa : hi - oa]
+            m2v, m1v = sa[lo + oa : hi + oa], s1[lo + o1 : hi + o1]
+            p1v, p2v = s2[lo - o1 : hi - o1], sb[lo - oa : hi - oa]
+            for t in range(hi - lo):
+                k = kc[t]
+                m2, m1, p1, p2 = m2v[t], m1v[t], p1v[t], p2v[t]
+                v = abs(p1 - m1) - abs(p2 - p1) - abs(m1 - m2)
+                ok = (kav[t] == k) & (k1v[t] == k) & (k2v[t] == k) & (kbv[t] == k) & (v > 0)
+                oq[t] = v if ok else np.float32(0.0)
+
+
+@njit(cache=True, nogil=True)
+def _crease_flags(sm, key, r, fx, tan_floor, y, flags, ra, rb, nr):
+    """Which pixels of the runs ``ra``, ``rb`` of row ``y`` :func:`_crease_row` must visit,
+    per direction (``flags`` (4, W) uint8, zeroed here): both samples in the pixel's mask
+    and a bend not certainly below the angle whose tangent is ``tan_floor``, by a margin
+    (1 %) that rounding cannot bridge, so every pixel the exact test keeps is flagged. One
+    branch-free loop per direction and run (vectorised)."""
+    h, w = sm.shape
+    flags[:] = 0
+    lim = 0.99 * PRUNE_MARGIN * tan_floor
+    kr = key[y]
+    sr = sm[y]
+    for q in range(4):
+        dy = DIRS[q, 0]
+        dx = DIRS[q, 1]
+        if y - r * dy < 0 or y + r * dy >= h:
+            continue
+        e = r * abs(dx)
+        oa = -r * dx
+        ka, kb = key[y - r * dy], key[y + r * dy]
+        sa, sb = sm[y - r * dy], sm[y + r * dy]
+        run_q = r * np.sqrt(dy * dy + dx * dx) / fx
+        for i in range(nr):
+            lo = max(ra[i], e)
+            hi = min(rb[i], w - e)
+            if hi <= lo:
                 continue
-            m2, m1, p1, p2 = sm[ya, xa], sm[y1, x1], sm[y2, x2], sm[yb, xb]
-            v = abs(p1 - m1) - abs(p2 - p1) - abs(m1 - m2)
-            if v > 0:
-                out[q, x] = v
+            kc, cv, fq = kr[lo:hi], sr[lo:hi], flags[q, lo:hi]
+            kav, kbv = ka[lo + oa : hi + oa], kb[lo - oa : hi - oa]
+            av, bv = sa[lo + oa : hi + oa], sb[lo - oa : hi - oa]
+            for t in range(hi - lo):
+                # the exact test multiplied through by run ** 2 > 0: no divisions
+                c = np.float64(cv[t])
+                run = max(c, 1.0) * run_q
+                left = c - av[t]
+                right = bv[t] - c
+                den = run * run + left * right
+                ok = (kav[t] == kc[t]) & (kbv[t] == kc[t])
+                pruned = (den > 0.0) & (abs(left - right) * run < lim * den)
+                fq[t] = ok & ~pruned
 
 
 @njit(cache=True, nogil=True, fastmath=True)
-def _crease_row(sm, key, r, fx, concave_only, tan_floor, y, out):
+def _crease_row(sm, key, r, fx, concave_only, tan_floor, y, out, flags, ra, rb, nr):
     """Row ``y`` of the per-direction bend atan(g_left) - atan(g_right) in degrees (> 0: a
     valley; ``tests/edges_reference.py``) into ``out`` (4, W), which must be zero; a bend
     certainly below the angle whose tangent is ``tan_floor`` (> 0) is left 0 without its
-    arctangent (it can neither be a seed nor suppress one)."""
+    arctangent (it can neither be a seed nor suppress one). Only the pixels of the runs
+    ``ra``, ``rb`` of ``key > 0`` that :func:`_crease_flags` flagged are visited (the others
+    are certainly left 0)."""
     h, w = sm.shape
-    for x in range(w):
-        k = key[y, x]
-        if k <= 0:
-            continue
-        px_mm = max(sm[y, x], 1.0) / fx
-        for q in range(4):
-            dy = DIRS[q, 0]
-            dx = DIRS[q, 1]
-            ya, xa = y - r * dy, x - r * dx
-            yb, xb = y + r * dy, x + r * dx
-            if ya < 0 or yb < 0 or ya >= h or yb >= h or xa < 0 or xb < 0 or xa >= w or xb >= w:
-                continue
-            if key[ya, xa] != k or key[yb, xb] != k:
-                continue
-            run = r * px_mm * np.sqrt(dy * dy + dx * dx)
-            gl = (sm[y, x] - sm[ya, xa]) / run
-            gr = (sm[yb, xb] - sm[y, x]) / run
-            dif = gl - gr
-            if concave_only and dif <= 0.0:
-                continue
-            den = 1.0 + gl * gr
-            if den > 0.0 and abs(dif) < PRUNE_MARGIN * tan_floor * den:
-                continue
-            out[q, x] = np.degrees(abs(np.arctan2(dif, den)))
+    for i in range(nr):
+        for x in range(ra[i], rb[i]):
+            k = key[y, x]
+            px_mm = max(sm[y, x], 1.0) / fx
+            for q in range(4):
+                if flags[q, x] == 0:
+                    continue
+                dy = DIRS[q, 0]
+                dx = DIRS[q, 1]
+                ya, xa = y - r * dy, x - r * dx
+                yb, xb = y + r * dy, x + r * dx
+                if ya < 0 or yb < 0 or ya >= h or yb >= h or xa < 0 or xb < 0 or xa >= w or xb >= w:
+                    continue
+                if key[ya, xa] != k or key[yb, xb] != k:
+                    continue
+                run = r * px_mm * np.sqrt(dy * dy + dx * dx)
+                gl = (sm[y, x] - sm[ya, xa]) / run
+                gr = (sm[yb, xb] - sm[y, x]) / run
+                dif = gl - gr
+                if concave_only and dif <= 0.0:
+                    continue
+                den = 1.0 + gl * gr
+                if den > 0.0 and abs(dif) < PRUNE_MARGIN * tan_floor * den:
+                    continue
+                out[q, x] = np.degrees(abs(np.arctan2(dif, den)))
 
 
 @njit(cache=True, nogil=True)
@@ -532,6 +608,43 @@ def _ring_max(ring, i0, i1, i2, y, x, h, w, thin, floor):
 
 
 @njit(cache=True, nogil=True)
+def _row_best(ring, i0, i1, i2, y, h, w, thin, floor, best, ra, rb, nr):
+    """``best[x] = _ring_max(ring, i0, i1, i2, y, x, h, w, thin, floor)`` for the pixels of
+    the runs ``ra``, ``rb``: the max over directions of the responses that pass the floor and
+    the suppression (the order of the directions does not change a max). Interior pixels go
+    through one branch-free loop per direction (vectorised); the image's first and last
+    column through :func:`_ring_max`."""
+    for i in range(nr):
+        lo = max(ra[i], 1)
+        hi = min(rb[i], w - 1)
+        if ra[i] == 0:
+            best[0] = _ring_max(ring, i0, i1, i2, y, 0, h, w, thin, floor)
+        if rb[i] == w and w - 1 >= max(ra[i], 1):
+            best[w - 1] = _ring_max(ring, i0, i1, i2, y, w - 1, h, w, thin, floor)
+        if hi <= lo:
+            continue
+        bv = best[lo:hi]
+        bv[:] = 0.0
+        for q in range(4):
+            dy = DIRS[q, 0]
+            dx = DIRS[q, 1]
+            cur = ring[i1, q, lo:hi]
+            if not thin:
+                for t in range(hi - lo):
+                    v = cur[t]
+                    bv[t] = max(bv[t], v if v >= floor else np.float32(0.0))
+                continue
+            prev = ring[i0 if dy else i1, q, lo - dx : hi - dx]
+            nxt = ring[i2 if dy else i1, q, lo + dx : hi + dx]
+            has_prev = 0 <= y - dy
+            has_next = y + dy < h
+            for t in range(hi - lo):
+                v = cur[t]
+                keep = (v >= floor) & ~(has_prev & (prev[t] > v)) & ~(has_next & (nxt[t] >= v))
+                bv[t] = max(bv[t], v if keep else np.float32(0.0))
+
+
+@njit(cache=True, nogil=True)
 def _seed_kernel(
     sm, key, steps, r_step, s_hi, s_lo, creases, r_norm, fx, concave_only, c_hi, c_lo, thin
 ):  # fmt: skip
@@ -541,6 +654,11 @@ def _seed_kernel(
     weak = np.zeros((h, w), np.bool_)
     sring = np.zeros((3, 4, w), np.float32)
     cring = np.zeros((3, 4, w), np.float32)
+    sbest = np.zeros(w, np.float32)
+    cbest = np.zeros(w, np.float32)
+    ra = np.empty(w, np.int64)
+    rb = np.empty(w, np.int64)
+    flags = np.zeros((4, w), np.uint8)
     zero = np.float32(0.0)
     # responses below the weak level only matter when that level is <= 0
     s_floor = s_lo if s_lo > 0 else -np.inf
@@ -552,32 +670,40 @@ def _seed_kernel(
     for y in range(-1, h):
         ny = y + 1  # compute row y + 1 (its slot held row y - 2, no longer read)
         if ny < h:
+            nr = _row_runs(key, ny, ra, rb)
             if steps:
                 sring[ny % 3] = 0.0
-                _step_row(sm, key, r_step, ny, sring[ny % 3])
+                _step_row(sm, key, r_step, ny, sring[ny % 3], ra, rb, nr)
             if creases:
                 cring[ny % 3] = 0.0
-                _crease_row(sm, key, r_norm, fx, concave_only, tan_floor, ny, cring[ny % 3])
+                _crease_flags(sm, key, r_norm, fx, tan_floor, ny, flags, ra, rb, nr)
+                cr = cring[ny % 3]
+                _crease_row(sm, key, r_norm, fx, concave_only, tan_floor, ny, cr, flags, ra, rb, nr)
         if y < 0:
             continue
         i0, i1, i2 = (y + 2) % 3, y % 3, (y + 1) % 3
-        for x in range(w):
-            if key[y, x] <= 0:
-                strong[y, x] = s0
-                weak[y, x] = w0
-                continue
-            s = False
-            wk = False
-            if steps:
-                v = _ring_max(sring, i0, i1, i2, y, x, h, w, thin, s_floor)
-                s = v >= s_hi
-                wk = v >= s_lo
-            if creases:
-                a = _ring_max(cring, i0, i1, i2, y, x, h, w, thin, c_floor)
-                s = s or a >= c_hi
-                wk = wk or a >= c_lo
-            strong[y, x] = s
-            weak[y, x] = wk
+        if s0:
+            strong[y] = True
+        if w0:
+            weak[y] = True
+        nr = _row_runs(key, y, ra, rb)
+        if steps:
+            _row_best(sring, i0, i1, i2, y, h, w, thin, s_floor, sbest, ra, rb, nr)
+        if creases:
+            _row_best(cring, i0, i1, i2, y, h, w, thin, c_floor, cbest, ra, rb, nr)
+        sr, wr = strong[y], weak[y]
+        for i in range(nr):
+            for x in range(ra[i], rb[i]):
+                s = False
+                wk = False
+                if steps:
+                    s = sbest[x] >= s_hi
+                    wk = sbest[x] >= s_lo
+                if creases:
+                    s = s or cbest[x] >= c_hi
+                    wk = wk or cbest[x] >= c_lo
+                sr[x] = s
+                wr[x] = wk
     return strong, weak
 
 
