@@ -112,3 +112,30 @@ def test_median_where_is_numpys_median_of_the_selected_values(n: int) -> None:
     got = _median_where(values, where)
     ref = np.median(values[where != 0]) if n else np.float32(0.0)
     assert np.float32(got).view(np.uint32) == np.float32(ref).view(np.uint32)
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 8, 1001, 20000])
+def test_mad_is_numpys_median_absolute_deviation(n: int) -> None:
+    from wastseg.edges import _mad
+
+    rng = np.random.default_rng(n)
+    for rounded in (False, True):  # rounded: many ties
+        x = (3 * rng.standard_normal(n)).astype(np.float32)
+        if rounded:
+            x = np.round(x, 1).astype(np.float32)
+        before = x.copy()
+        ref = np.median(np.abs(x - np.median(x)))
+        got = np.float32(_mad(x))
+        assert ref.dtype == np.float32 and got.view(np.uint32) == ref.view(np.uint32)
+        np.testing.assert_array_equal(x, before)  # the input is not reordered
+
+
+def test_sample_key_is_the_where_expression() -> None:
+    from wastseg.edges import _sample_key
+
+    rng = np.random.default_rng(4)
+    loc = rng.integers(0, 5, (17, 23)).astype(np.int32)
+    valid = rng.random(loc.shape) < 0.7
+    got = _sample_key(valid, loc)
+    assert got.dtype == np.int32
+    np.testing.assert_array_equal(got, np.where(valid, loc, -1))

@@ -103,19 +103,20 @@ def depth_edges(
     crop = (slice(box[0], box[1]), slice(box[2], box[3]))
     loc = np.ascontiguousarray(local[crop])
     mask = loc > 0
-    dmm, valid = fill_depth_mm(depth[crop], mask)
-    sigma = estimate_noise_mm(depth[crop], mask) if noise_mm is None else float(noise_mm)
+    dc = np.ascontiguousarray(depth[crop])  # the compiled passes run 2-5x faster on it
+    dmm, valid = fill_depth_mm(dc, mask)
+    sigma = estimate_noise_mm(dc, mask) if noise_mm is None else float(noise_mm)
     if p.method == "sobel":
         e = _sobel(dmm, sigma, p)
     else:
         sm = _smooth(dmm, mask, p.smooth_px)
-        key = np.where(valid, loc, -1).astype(np.int32)  # a sample counts only in its mask
+        key = _sample_key(valid, loc)  # a sample counts only in its mask
         hi, lo = _step_levels(sigma * _smoothing_gain(p.smooth_px), p)
         strong, weak = _seeds(sm, key, intrinsics.fx, p, (hi, lo))
         e = _hysteresis(strong, weak)
     if p.normal_edges and p.method == "sobel":
         sm = _smooth(dmm, mask, p.smooth_px)
-        key = np.where(valid, loc, -1).astype(np.int32)
+        key = _sample_key(valid, loc)
         cs, cw = _seeds(sm, key, intrinsics.fx, p, None)
         e |= _hysteresis(cs, cw)
     out[crop] = e & mask
@@ -307,7 +308,8 @@ def estimate_noise_mm(depth: np.ndarray, mask: np.ndarray) -> float:
         return 0.0
     if second.size > NOISE_SAMPLES:  # a regular subsample is as good and 5x cheaper
         second = second[:: second.size // NOISE_SAMPLES]
-    mad = np.median(np.abs(second - np.median(second)))
+    # np.median(np.abs(second - np.median(second))), float32, by two compiled selections
+    mad = np.float32(_mad(np.ascontiguousarray(second)))
     return float(MAD_TO_SIGMA * mad / np.sqrt(6.0))
 
 
@@ -351,6 +353,43 @@ def _second_differences(d, mask, scale):
             if mask[y, x] and d[y, x - 1] > 0 and d[y, x] > 0 and d[y, x + 1] > 0:
                 out[n] = (d[y, x - 1] - two * d[y, x] + d[y, x + 1]) * scale
                 n += 1
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _median32(v):
+    """``np.median`` of a float32 vector (reordered in place): the middle order statistic,
+    or for an even count the float32 sum of the two middle ones halved, as numpy's mean of
+    the two computes it."""
+    n = v.shape[0]
+    k = n // 2
+    part = np.partition(v, k)
+    hi = part[k]
+    if n % 2 == 1:
+        return hi
+    lo = part[:k].max()  # the elements before the k-th are the k smallest
+    return np.float32(np.float32(lo + hi) / np.float32(2.0))
+
+
+@njit(cache=True, nogil=True)
+def _mad(second):
+    """The median absolute deviation from the median (float32) of a nonempty float32 vector,
+    as ``np.median(np.abs(second - np.median(second)))``."""
+    m = _median32(second.copy())
+    dev = np.empty_like(second)
+    for i in range(second.shape[0]):
+        dev[i] = abs(second[i] - m)
+    return _median32(dev)
+
+
+@njit(cache=True, nogil=True)
+def _sample_key(valid, loc):
+    """``np.where(valid, loc, -1)`` (int32): each pixel's mask id where it holds depth."""
+    h, w = loc.shape
+    out = np.empty((h, w), np.int32)
+    for y in range(h):
+        for x in range(w):
+            out[y, x] = loc[y, x] if valid[y, x] else -1
     return out
 
 
