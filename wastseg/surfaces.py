@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
+from numba import njit
 
 from wastseg.params import RefineParams
 
@@ -95,9 +96,10 @@ def merge_surfaces(
     out = labels.astype(np.int32, copy=True)
     if not p.merge_surfaces or out.max() < 2:
         return out
-    z = np.asarray(depth_mm, np.float64)
-    near_edge = cv2.dilate(np.ascontiguousarray(edges, np.uint8), np.ones((3, 3), np.uint8)) > 0
-    pairs = _boundary_pairs(out, near_edge, z)
+    z = np.ascontiguousarray(depth_mm)
+    if z.dtype not in (np.float32, np.float64):
+        z = z.astype(np.float64)
+    pairs = _boundary_pairs(out, np.ascontiguousarray(edges, bool), z)
     if pairs is None:
         return out
     code, on_edge, za, zb, ys, xs = pairs
@@ -135,25 +137,67 @@ def merge_surfaces(
 
 
 def _boundary_pairs(
-    labels: np.ndarray, near_edge: np.ndarray, z: np.ndarray
+    labels: np.ndarray, edges: np.ndarray, z: np.ndarray
 ) -> tuple[np.ndarray, ...] | None:
     """Every pair of 4-adjacent pixels of two different segments: the pair's code
-    ``min * n + max``, whether it touches an edge, both depths and the first pixel's y, x."""
-    n = int(labels.max()) + 1
-    parts = []
-    for dy, dx in ((0, 1), (1, 0)):
-        a = labels[: labels.shape[0] - dy, : labels.shape[1] - dx]
-        b = labels[dy:, dx:]
-        ys, xs = np.nonzero((a != b) & (a > 0) & (b > 0))
-        if ys.size == 0:
-            continue
-        la, lb = a[ys, xs].astype(np.int64), b[ys, xs].astype(np.int64)
-        code = np.minimum(la, lb) * n + np.maximum(la, lb)
-        on_edge = near_edge[ys, xs] | near_edge[ys + dy, xs + dx]
-        parts.append((code, on_edge, z[ys, xs], z[ys + dy, xs + dx], ys, xs))
-    if not parts:
+    ``min * n + max``, whether it touches an edge (3x3 round either pixel), both depths and
+    the first pixel's y, x (horizontal pairs first, then vertical, each in raster order)."""
+    m = _count_pairs(labels)
+    if m == 0:
         return None
-    return tuple(np.concatenate(c) for c in zip(*parts, strict=True))
+    code = np.empty(m, np.int64)
+    on_edge = np.empty(m, np.bool_)
+    za, zb = np.empty(m, z.dtype), np.empty(m, z.dtype)
+    ys, xs = np.empty(m, np.int64), np.empty(m, np.int64)
+    _fill_pairs(labels, edges, z, code, on_edge, za, zb, ys, xs)
+    return code, on_edge, za, zb, ys, xs
+
+
+@njit(cache=True, nogil=True)
+def _count_pairs(labels):
+    h, w = labels.shape
+    m = 0
+    for y in range(h):
+        for x in range(w):
+            a = labels[y, x]
+            if a == 0:
+                continue
+            if x + 1 < w and labels[y, x + 1] != a and labels[y, x + 1] != 0:
+                m += 1
+            if y + 1 < h and labels[y + 1, x] != a and labels[y + 1, x] != 0:
+                m += 1
+    return m
+
+
+@njit(cache=True, nogil=True)
+def _near_edge(edges, y, x):
+    h, w = edges.shape
+    for yy in range(max(y - 1, 0), min(y + 2, h)):
+        for xx in range(max(x - 1, 0), min(x + 2, w)):
+            if edges[yy, xx]:
+                return True
+    return False
+
+
+@njit(cache=True, nogil=True)
+def _fill_pairs(labels, edges, z, code, on_edge, za, zb, ys, xs):
+    h, w = labels.shape
+    n = np.int64(labels.max()) + 1
+    k = 0
+    for dy, dx in ((0, 1), (1, 0)):
+        for y in range(h - dy):
+            for x in range(w - dx):
+                a = labels[y, x]
+                b = labels[y + dy, x + dx]
+                if a == 0 or b == 0 or a == b:
+                    continue
+                code[k] = min(a, b) * n + max(a, b)
+                on_edge[k] = _near_edge(edges, y, x) or _near_edge(edges, y + dy, x + dx)
+                za[k] = z[y, x]
+                zb[k] = z[y + dy, x + dx]
+                ys[k] = y
+                xs[k] = x
+                k += 1
 
 
 def _crease_deg(
