@@ -150,3 +150,32 @@ def test_dropout_kernels_match_dilate_median_and_norm() -> None:
     lab32 = lab.astype(np.float32)
     ref = region & (np.linalg.norm(lab32 - m1, axis=2) < np.linalg.norm(lab32 - m2, axis=2))
     np.testing.assert_array_equal(_nearer(lab, region, m1, m2), ref)
+
+
+def test_refit_centring_and_trim_match_the_numpy_expressions() -> None:
+    from wastseg.background._foreground import _centred, _trim
+
+    rng = np.random.default_rng(11)
+    n, m = 6, 500
+    blob = rng.integers(1, n - 1, m)  # blob 0 and n - 1 have no sample
+    rr, rc = rng.integers(0, 200, m), rng.integers(0, 300, m)
+    sample = rng.normal(0.0, 3.0, m)
+    lo_r = rng.uniform(1, 4, m).astype(np.float32)
+    hi_r = rng.uniform(1, 4, m).astype(np.float32)
+    coef = rng.normal(0.0, 1.0, (n, 3))
+    scale = 2 / 100.0
+    cu, cv, du, dv = _centred(blob, rr, rc, 7, 3, scale, n)
+    u, v = (rc + 3) * scale, (rr + 7) * scale
+    safe = np.maximum(np.bincount(blob, minlength=n), 1)
+    ref_cu = np.bincount(blob, u, minlength=n) / safe
+    ref_cv = np.bincount(blob, v, minlength=n) / safe
+    np.testing.assert_array_equal(cu, ref_cu)
+    np.testing.assert_array_equal(cv, ref_cv)
+    np.testing.assert_array_equal(du, u - ref_cu[blob])
+    np.testing.assert_array_equal(dv, v - ref_cv[blob])
+    keep = np.ones(m)
+    _trim(blob, coef, du, dv, sample, lo_r, hi_r, keep)
+    c, a, b = (coef[blob, i] for i in range(3))
+    resid = sample - (c + a * du + b * dv)
+    np.testing.assert_array_equal(keep, ((resid >= -lo_r) & (resid <= hi_r)).astype(np.float64))
+    assert 0 < keep.sum() < m

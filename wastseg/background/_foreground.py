@@ -443,21 +443,14 @@ def _local_offset(
     )
     if len(blob) == 0:
         return None
-    rr += ys0
-    rc += xs0
-    u, v = rc * (s / _REFIT_SCALE_PX), rr * (s / _REFIT_SCALE_PX)
-    safe = np.maximum(np.bincount(blob, minlength=n), 1)
-    cu = np.bincount(blob, u, minlength=n) / safe
-    cv = np.bincount(blob, v, minlength=n) / safe
-    du, dv = u - np.take(cu, blob), v - np.take(cv, blob)
+    # the samples' (u, v) = (column, row) * s / _REFIT_SCALE_PX centred on their blob's mean
+    cu, cv, du, dv = _centred(blob, rr, rc, ys0, xs0, s / _REFIT_SCALE_PX, n)
     keep = np.ones(len(blob), np.float64)
     coef = np.zeros((n, 3))
     ok = np.zeros(n, bool)
     for _ in range(_REFIT_ROUNDS):
         coef, ok = _fit_planes(blob, du, dv, sample, keep, n)
-        c, a, b = (np.take(coef[:, i], blob) for i in range(3))
-        resid = sample - (c + a * du + b * dv)
-        keep = ((resid >= -lo_r) & (resid <= hi_r)).astype(np.float64)
+        _trim(blob, coef, du, dv, sample, lo_r, hi_r, keep)
     # Evaluate each blob's plane over its zone: offset = c0 + a0 u + b0 v in strided pixels,
     # every strided pixel standing for its s x s block.
     a0 = np.where(ok, coef[:, 1] * (s / _REFIT_SCALE_PX), 0).astype(np.float32)
@@ -467,6 +460,46 @@ def _local_offset(
         dist, dtl, nearest, reach, c0, a0, b0, np.float32(p.refit_max_mm), s, ys0, xs0, out, height
     )
     return ys0 * s, min(ys1 * s, hgt), xs0 * s, min(xs1 * s, wid)
+
+
+@njit(cache=True, nogil=True)
+def _centred(blob, rr, rc, ys0, xs0, scale, n):
+    """Per blob the mean ``cu``, ``cv`` of its samples' ``u = (rc + xs0) * scale`` and
+    ``v = (rr + ys0) * scale``, and per sample ``du = u - cu[blob]``, ``dv = v - cv[blob]``
+    (float64; the sums in sample order, as ``np.bincount`` adds them)."""
+    m = blob.shape[0]
+    cnt = np.zeros(n, np.int64)
+    su = np.zeros(n)
+    sv = np.zeros(n)
+    u = np.empty(m)
+    v = np.empty(m)
+    for i in range(m):
+        j = blob[i]
+        u[i] = np.float64(rc[i] + xs0) * scale
+        v[i] = np.float64(rr[i] + ys0) * scale
+        cnt[j] += 1
+        su[j] += u[i]
+        sv[j] += v[i]
+    cu = np.empty(n)
+    cv = np.empty(n)
+    for j in range(n):
+        safe = max(cnt[j], 1)
+        cu[j] = su[j] / safe
+        cv[j] = sv[j] / safe
+    for i in range(m):
+        u[i] -= cu[blob[i]]
+        v[i] -= cv[blob[i]]
+    return cu, cv, u, v
+
+
+@njit(cache=True, nogil=True)
+def _trim(blob, coef, du, dv, sample, lo_r, hi_r, keep):
+    """``keep`` (float64 1/0, in place): the samples whose residual from their blob's plane
+    ``coef`` (c, a, b) lies within ``[-lo_r, hi_r]``, as ``sample - (c + a du + b dv)``."""
+    for i in range(blob.shape[0]):
+        j = blob[i]
+        resid = sample[i] - (coef[j, 0] + coef[j, 1] * du[i] + coef[j, 2] * dv[i])
+        keep[i] = 1.0 if (resid >= -lo_r[i]) and (resid <= hi_r[i]) else 0.0
 
 
 @njit(cache=True, nogil=True)
