@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sparse
 
-from wastseg.background._boundary import _rim_votes, _sobel_at
+from wastseg.background._boundary import _rim_points, _rim_votes, _sobel_at
 from wastseg.background._foreground import _hysteresis, _label
 from wastseg.superpixels import LAB8_TO_LAB, _feature_crop, _symmetric_csr, _unique_codes
 
@@ -26,8 +26,11 @@ def test_rim_votes_match_box_filters_and_dilations() -> None:
     lab = rng.integers(0, 4, (23, 29)).astype(np.int32) * (rng.random((23, 29)) < 0.4)
     obj = lab > 0
     belt = ~obj & (rng.random(lab.shape) < 0.5)
+    hgt = np.where(obj | belt, np.float32(3.0), np.float32(np.nan))  # no height: neither
+    hgt[obj & (rng.random(lab.shape) < 0.2)] = np.nan  # blob pixels without a height
+    obj &= np.isfinite(hgt)
     ys, xs = (a.ravel().astype(np.int32) for a in np.indices(lab.shape))
-    n_obj, n_belt, hi, lo = _rim_votes(ys, xs, obj, belt, lab, 2, 3, 3)
+    n_obj, n_belt, hi, lo = _rim_votes(ys, xs, lab, hgt, 2, 3, 3)
 
     def box(m):
         k = cv2.boxFilter(
@@ -39,7 +42,7 @@ def test_rim_votes_match_box_filters_and_dilations() -> None:
     np.testing.assert_array_equal(n_belt, box(belt))
     win = np.ones((7, 7), np.uint8)
     np.testing.assert_array_equal(hi, cv2.dilate(lab.astype(np.uint16), win)[ys, xs])
-    rev = np.where(obj, 4 - lab, 0).astype(np.uint16)
+    rev = np.where(lab > 0, 4 - lab, 0).astype(np.uint16)
     np.testing.assert_array_equal(lo, 4 - cv2.dilate(rev, win)[ys, xs].astype(np.int32))
 
 
@@ -179,3 +182,20 @@ def test_refit_centring_and_trim_match_the_numpy_expressions() -> None:
     resid = sample - (c + a * du + b * dv)
     np.testing.assert_array_equal(keep, ((resid >= -lo_r) & (resid <= hi_r)).astype(np.float64))
     assert 0 < keep.sum() < m
+
+
+@pytest.mark.parametrize("r", [1, 3, 5])
+def test_rim_points_are_the_open_pixels_under_the_dilated_objects(r: int) -> None:
+    rng = np.random.default_rng(r)
+    lab = (rng.integers(1, 4, (31, 37)) * (rng.random((31, 37)) < 0.1)).astype(np.int32)
+    hgt = np.where(rng.random(lab.shape) < 0.7, np.float32(2.0), np.float32(np.nan))
+    z = np.where(rng.random(lab.shape) < 0.4, np.float32(0.0), np.float32(1.2))
+    disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+    dy, dx = (a.astype(np.int64) - r for a in np.nonzero(disc))
+    ys, xs = _rim_points(lab, hgt, z, dy, dx)
+    obj = ((lab > 0) & np.isfinite(hgt)).view(np.uint8)
+    want = (cv2.dilate(obj, disc) > 0) & (z <= 0) & (lab == 0)
+    assert ys.dtype == xs.dtype == np.int32 and len(ys) > 16
+    wy, wx = np.nonzero(want)  # raster order
+    np.testing.assert_array_equal(ys, wy)
+    np.testing.assert_array_equal(xs, wx)

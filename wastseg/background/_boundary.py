@@ -182,18 +182,20 @@ def fill_rim(
     flip = p.projector_side == "left"  # mirror so the projector is always on the right
     if flip:  # OpenCV takes row-strided crops, not mirrored ones
         lab, hgt, z = (np.ascontiguousarray(a[:, ::-1]) for a in (lab, hgt, z))
-    obj, belt, valid, open_px = _rim_masks(lab, hgt, z)
+    # Object pixels are a blob's pixels with a height, belt pixels the others with one; the
+    # kernels read both from ``lab`` and ``hgt`` where they look (no crop-sized masks).
     r = p.rim_px
     disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
-    ys, xs = _rim_points(cv2.dilate(obj.view(np.uint8), disc), open_px)
+    dy, dx = (a.astype(np.int64) - r for a in np.nonzero(disc))
+    ys, xs = _rim_points(lab, hgt, z, dy, dx)
     if len(ys) == 0:
         return labels
     # Vote of the valid neighbours, and the only blob near enough (no merges): the largest
     # and the smallest label within r + 2 px.
-    n_obj, n_belt, hi, lo = _rim_votes(ys, xs, obj, belt, lab, RIM_VOTE_PX // 2, r + 2, n)
+    n_obj, n_belt, hi, lo = _rim_votes(ys, xs, lab, hgt, RIM_VOTE_PX // 2, r + 2, n)
     allowed = (hi > 0) & (hi == lo)
     if p.projector_side != "none" and p.baseline_m > 0:
-        allowed &= ~_in_shadow(ys, xs, obj, belt, valid, z, fx * p.baseline_m)
+        allowed &= ~_in_shadow(ys, xs, lab, hgt, z, fx * p.baseline_m)
     take = allowed & (n_obj >= n_belt) & (n_obj > 0)
     if not take.any():
         return labels
@@ -221,51 +223,41 @@ def fill_rim(
 
 
 @njit(cache=True, nogil=True)
-def _rim_masks(lab, height, z):
-    """Bool images: object (blob with a height), belt (height, no blob), valid (a height),
-    and uint8 1 at the pixels a rim fill may take (depth <= 0, no blob)."""
+def _rim_points(lab, height, z, dy, dx):
+    """(ys, xs) int32, in raster order, of the pixels a rim fill may take (depth <= 0, no
+    blob) with an object pixel (a blob's, with a height) at one of the offsets (dy, dx):
+    where ``cv2.dilate`` of the object mask by the disc of those offsets is set."""
     h, w = lab.shape
-    obj = np.empty((h, w), np.bool_)
-    belt = np.empty((h, w), np.bool_)
-    valid = np.empty((h, w), np.bool_)
-    open_px = np.empty((h, w), np.uint8)
-    for y in range(h):
-        for x in range(w):
-            b = lab[y, x] > 0
-            v = np.isfinite(height[y, x])
-            obj[y, x] = b and v
-            belt[y, x] = v and not b
-            valid[y, x] = v
-            open_px[y, x] = 1 if (z[y, x] <= 0 and not b) else 0
-    return obj, belt, valid, open_px
-
-
-@njit(cache=True, nogil=True)
-def _rim_points(near_obj, open_px):
-    """(ys, xs) int32 of the pixels set in both uint8 images, in raster order."""
-    h, w = open_px.shape
     m = 0
+    ys = np.empty(16, np.int32)
+    xs = np.empty(16, np.int32)
     for y in range(h):
         for x in range(w):
-            if near_obj[y, x] != 0 and open_px[y, x] != 0:
-                m += 1
-    ys = np.empty(m, np.int32)
-    xs = np.empty(m, np.int32)
-    i = 0
-    for y in range(h):
-        for x in range(w):
-            if near_obj[y, x] != 0 and open_px[y, x] != 0:
-                ys[i] = y
-                xs[i] = x
-                i += 1
-    return ys, xs
+            if z[y, x] > 0 or lab[y, x] != 0:
+                continue
+            near = False
+            for i in range(dy.shape[0]):
+                yy, xx = y + dy[i], x + dx[i]
+                if 0 <= yy < h and 0 <= xx < w and lab[yy, xx] > 0 and np.isfinite(height[yy, xx]):
+                    near = True
+                    break
+            if not near:
+                continue
+            if m == ys.shape[0]:
+                ys = np.concatenate((ys, np.empty(m, np.int32)))
+                xs = np.concatenate((xs, np.empty(m, np.int32)))
+            ys[m] = y
+            xs[m] = x
+            m += 1
+    return ys[:m].copy(), xs[:m].copy()
 
 
 @njit(cache=True, nogil=True)
-def _rim_votes(ys, xs, obj, belt, lab, rv, rl, n):
-    """Per pixel (ys, xs): object and belt pixels in its (2 rv + 1)^2 window, and the largest
-    label and smallest blob label (n + 1 if none) in its (2 rl + 1)^2 window; windows clipped
-    to the image (what box filters and dilations with an ignored border give)."""
+def _rim_votes(ys, xs, lab, height, rv, rl, n):
+    """Per pixel (ys, xs): object and belt pixels (a height, in a blob or not) in its
+    (2 rv + 1)^2 window, and the largest label and smallest blob label (n + 1 if none) in
+    its (2 rl + 1)^2 window; windows clipped to the image (what box filters and dilations
+    with an ignored border give)."""
     h, w = lab.shape
     m = ys.shape[0]
     n_obj = np.zeros(m, np.int64)
@@ -276,8 +268,11 @@ def _rim_votes(ys, xs, obj, belt, lab, rv, rl, n):
         y, x = ys[i], xs[i]
         for yy in range(max(y - rv, 0), min(y + rv + 1, h)):
             for xx in range(max(x - rv, 0), min(x + rv + 1, w)):
-                n_obj[i] += obj[yy, xx]
-                n_belt[i] += belt[yy, xx]
+                if np.isfinite(height[yy, xx]):
+                    if lab[yy, xx] > 0:
+                        n_obj[i] += 1
+                    else:
+                        n_belt[i] += 1
         a, b = 0, n + 1
         for yy in range(max(y - rl, 0), min(y + rl + 1, h)):
             for xx in range(max(x - rl, 0), min(x + rl + 1, w)):
@@ -294,9 +289,8 @@ def _rim_votes(ys, xs, obj, belt, lab, rv, rl, n):
 def _in_shadow(
     ys: np.ndarray,
     xs: np.ndarray,
-    obj: np.ndarray,
-    belt: np.ndarray,
-    valid: np.ndarray,
+    lab: np.ndarray,
+    height: np.ndarray,
     z: np.ndarray,
     fb: float,
 ) -> np.ndarray:
@@ -309,7 +303,7 @@ def _in_shadow(
     object depth within a few px of ``R``: the pixel is shadow when fewer than
     ``w - SHADOW_SLACK_PX`` invalid pixels lie between it and ``L``.
     """
-    ends, kl, lx, zo = _shadow_runs(ys, xs, obj, belt, valid, z, SHADOW_SEARCH_PX, _OCCLUDER_PX)
+    ends, kl, lx, zo = _shadow_runs(ys, xs, lab, height, z, SHADOW_SEARCH_PX, _OCCLUDER_PX)
     if not ends.any():
         return ends
     zl = z[ys, lx]
@@ -319,12 +313,12 @@ def _in_shadow(
 
 
 @njit(cache=True, nogil=True)
-def _shadow_runs(ys, xs, obj, belt, valid, z, s, occ):
-    """Per pixel ``(ys, xs)``: whether its invalid run has a belt end ``L`` and an object end
-    ``R`` within ``s`` px, the distance to ``L`` (``kl``), ``L``'s column and the nearest
-    object depth in the ``occ`` px from ``R`` (float32, inf if none)."""
+def _shadow_runs(ys, xs, lab, height, z, s, occ):
+    """Per pixel ``(ys, xs)``: whether its invalid run (no height) has a belt end ``L`` and
+    an object end ``R`` within ``s`` px, the distance to ``L`` (``kl``), ``L``'s column and
+    the nearest object depth in the ``occ`` px from ``R`` (float32, inf if none)."""
     m = ys.shape[0]
-    w = valid.shape[1]
+    w = lab.shape[1]
     ends = np.zeros(m, np.bool_)
     kl = np.ones(m, np.int64)
     lx = np.zeros(m, np.int64)
@@ -333,22 +327,23 @@ def _shadow_runs(ys, xs, obj, belt, valid, z, s, occ):
         y, x = ys[i], xs[i]
         a = 0
         for k in range(1, s + 1):
-            if x - k >= 0 and valid[y, x - k]:
+            if x - k >= 0 and np.isfinite(height[y, x - k]):
                 a = k
                 break
         b = 0
         for k in range(1, s + 1):
-            if x + k < w and valid[y, x + k]:
+            if x + k < w and np.isfinite(height[y, x + k]):
                 b = k
                 break
         lx[i] = max(x - max(a, 1), 0)
-        if a == 0 or b == 0 or not belt[y, x - a] or not obj[y, x + b]:
+        # the ends are valid: belt is no blob there, object a blob
+        if a == 0 or b == 0 or lab[y, x - a] > 0 or lab[y, x + b] <= 0:
             continue
         ends[i] = True
         kl[i] = a
         for j in range(occ):
             c = min(x + b + j, w - 1)
-            if obj[y, c] and z[y, c] < zo[i]:
+            if lab[y, c] > 0 and np.isfinite(height[y, c]) and z[y, c] < zo[i]:
                 zo[i] = z[y, c]
     return ends, kl, lx, zo
 
