@@ -378,7 +378,8 @@ def _measure(lab, depth, n, x0, y0, fx, fy, cx, cy, up, band, pct, r2):
             hgt = p0 * u0 + p1 * u1 + z * u2
             is_top[y, x] = 1 if hgt >= top[v - 1] else (2 if np.isnan(hgt) else 0)
     piece = np.zeros((h, w), np.int32)
-    stack = np.empty(max(start[n], 1), np.int32)
+    stack_y = np.empty(max(start[n], 1), np.int32)  # rows and columns apart: no divisions
+    stack_x = np.empty(max(start[n], 1), np.int32)
     best_piece = np.zeros(n, np.int64)
     best_size = np.zeros(n, np.int64)
     m = 0
@@ -389,12 +390,13 @@ def _measure(lab, depth, n, x0, y0, fx, fy, cx, cy, up, band, pct, r2):
                 continue
             m += 1
             piece[y, x] = m
-            stack[0] = y * w + x
+            stack_y[0] = y
+            stack_x[0] = x
             t = 1
             size = 0
             while t > 0:
                 t -= 1
-                py, px = stack[t] // w, stack[t] % w
+                py, px = stack_y[t], stack_x[t]
                 size += 1
                 for q in range(4):
                     ny = py + (q == 1) - (q == 0)
@@ -403,7 +405,8 @@ def _measure(lab, depth, n, x0, y0, fx, fy, cx, cy, up, band, pct, r2):
                         continue
                     if lab[ny, nx] == v and is_top[ny, nx] == 1:
                         piece[ny, nx] = m
-                        stack[t] = ny * w + nx
+                        stack_y[t] = ny
+                        stack_x[t] = nx
                         t += 1
             if size > best_size[v - 1]:
                 best_size[v - 1] = size
@@ -413,14 +416,16 @@ def _measure(lab, depth, n, x0, y0, fx, fy, cx, cy, up, band, pct, r2):
     ns = 0
     for j in range(n):
         ns += best_size[j]
-    sel = np.empty(ns, np.int32)
+    sel_y = np.empty(ns, np.int32)  # row, column and object of each selected pixel
+    sel_x = np.empty(ns, np.int32)
+    sel_j = np.empty(ns, np.int64)
     sp = np.empty((ns, 3))
     e = 0
     for y in range(h):
         for x in range(w):
             v = lab[y, x]
             if v != 0 and piece[y, x] != 0 and piece[y, x] == best_piece[v - 1]:
-                sel[e] = y * w + x
+                sel_y[e], sel_x[e], sel_j[e] = y, x, v - 1
                 z = np.float64(depth[y, x])
                 sp[e, 0], sp[e, 1] = _point(x, y, z, x0, y0, fx, fy, cx, cy)
                 sp[e, 2] = z
@@ -428,15 +433,14 @@ def _measure(lab, depth, n, x0, y0, fx, fy, cx, cy, up, band, pct, r2):
     # grasp: the top-piece point nearest the top piece's centroid
     tsum = np.zeros((n, 3))
     for e in range(ns):
-        v = lab[sel[e] // w, sel[e] % w]
         for a in range(3):
-            tsum[v - 1, a] += sp[e, a]
+            tsum[sel_j[e], a] += sp[e, a]
     grasp = np.full((n, 3), np.nan)
     grasp_px = np.full((n, 2), -1, np.int64)
     best_d = np.full(n, np.inf)
     for e in range(ns):
-        y, x = sel[e] // w, sel[e] % w
-        j = lab[y, x] - 1
+        y, x = sel_y[e], sel_x[e]
+        j = sel_j[e]
         d = 0.0
         for a in range(3):
             d += (sp[e, a] - tsum[j, a] / best_size[j]) ** 2
@@ -449,7 +453,7 @@ def _measure(lab, depth, n, x0, y0, fx, fy, cx, cy, up, band, pct, r2):
     near_cov = np.zeros((n, 3, 3))
     near_n = np.zeros(n, np.int64)
     for e in range(ns):
-        j = lab[sel[e] // w, sel[e] % w] - 1
+        j = sel_j[e]
         d = 0.0
         for a in range(3):
             d += (sp[e, a] - grasp[j, a]) ** 2
