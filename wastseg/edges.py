@@ -759,21 +759,24 @@ def _flood(strong, weak):
     connected components and a lookup table cost three full passes more)."""
     h, w = strong.shape
     out = np.zeros((h, w), np.bool_)
-    stack = np.empty(h * w, np.int32)
+    stack_y = np.empty(h * w, np.int32)  # rows and columns apart: no division per pixel
+    stack_x = np.empty(h * w, np.int32)
     for y in range(h):
         for x in range(w):
             if out[y, x] or not strong[y, x]:
                 continue
             out[y, x] = True
-            stack[0] = y * w + x
+            stack_y[0] = y
+            stack_x[0] = x
             top = 1
             while top > 0:
                 top -= 1
-                qy, qx = divmod(stack[top], w)
+                qy, qx = stack_y[top], stack_x[top]
                 for ny in range(max(qy - 1, 0), min(qy + 2, h)):
                     for nx in range(max(qx - 1, 0), min(qx + 2, w)):
                         if not out[ny, nx] and (weak[ny, nx] or strong[ny, nx]):
                             out[ny, nx] = True
-                            stack[top] = ny * w + nx
+                            stack_y[top] = ny
+                            stack_x[top] = nx
                             top += 1
     return out
