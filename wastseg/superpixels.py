@@ -421,6 +421,8 @@ def _slic(lab, depth_mm, wd, region, seeds_y, seeds_x, seed_region, step, compac
     loop over contiguous planes (which the compiler vectorises): the distance, the same
     expression value for value, compared with the float32 best so far and selected, not
     branched on. The centres' update after the last assignment is skipped (nothing reads it).
+    Only the runs of region pixels are labelled: the distances are reset and the centre sums
+    taken there only.
     """
     h, w = region.shape
     feat = np.empty((4, h, w), np.float64)
@@ -439,11 +441,16 @@ def _slic(lab, depth_mm, wd, region, seeds_y, seeds_x, seed_region, step, compac
         for j in range(4):
             cf[i, j] = feat[j, seeds_y[i], seeds_x[i]]
     label = np.full((h, w), -1, np.int32)
-    dist = np.empty((h, w), np.float32)
+    dist = np.full((h, w), np.inf, np.float32)  # off the runs, only ever rewritten as is
     sums = np.zeros((k, 6), np.float64)
     counts = np.zeros(k, np.int64)
+    # the runs of region pixels along the rows: only they are ever labelled (a centre's
+    # window compares and selects at its region's pixels only)
+    run_y, run_a, run_b = _region_runs(region)
     for it in range(max_iter):
-        dist[:] = np.inf
+        if it > 0:
+            for e in range(run_y.shape[0]):
+                dist[run_y[e], run_a[e] : run_b[e]] = np.inf
         for i in range(k):
             s = step[i]
             r = seed_region[i]
@@ -473,7 +480,7 @@ def _slic(lab, depth_mm, wd, region, seeds_y, seeds_x, seed_region, step, compac
             break
         sums[:] = 0.0
         counts[:] = 0
-        _centre_sums(label, f0, f1, f2, f3, sums, counts)
+        _centre_sums(label, f0, f1, f2, f3, sums, counts, run_y, run_a, run_b)
         for i in range(k):
             if counts[i] > 0:
                 cy[i] = sums[i, 0] / counts[i]
@@ -484,18 +491,48 @@ def _slic(lab, depth_mm, wd, region, seeds_y, seeds_x, seed_region, step, compac
 
 
 @njit(cache=True, nogil=True)
-def _centre_sums(label, f0, f1, f2, f3, sums, counts):
+def _region_runs(region):
+    """Rows, starts and ends (int64) of the runs of ``region > 0`` along the rows, in
+    raster order."""
+    h, w = region.shape
+    m = 0
+    for y in range(h):
+        for x in range(w):
+            if region[y, x] > 0 and (x == 0 or region[y, x - 1] <= 0):
+                m += 1
+    run_y = np.empty(m, np.int64)
+    run_a = np.empty(m, np.int64)
+    run_b = np.empty(m, np.int64)
+    e = 0
+    for y in range(h):
+        x = 0
+        while x < w:
+            if region[y, x] <= 0:
+                x += 1
+                continue
+            run_y[e], run_a[e] = y, x
+            while x < w and region[y, x] > 0:
+                x += 1
+            run_b[e] = x
+            e += 1
+    return run_y, run_a, run_b
+
+
+@njit(cache=True, nogil=True)
+def _centre_sums(label, f0, f1, f2, f3, sums, counts, run_y, run_a, run_b):
     """Add every labelled pixel's y, x and features (planes ``f0`` .. ``f3``) to its centre's
-    ``sums`` and ``counts``, in raster order (strict IEEE arithmetic: no fast-math).
+    ``sums`` and ``counts``, in raster order (strict IEEE arithmetic: no fast-math); only
+    the runs ``run_y``, ``run_a``, ``run_b`` of region pixels can hold labels.
 
     Per run of one label along a row its sums are held in registers: the additions are the
     per-pixel ones in the same order (identical sums), without a store and reload of every
     running sum at every pixel."""
-    h, w = label.shape
-    for y in range(h):
+    for e in range(run_y.shape[0]):
+        y = run_y[e]
+        w = run_b[e]
         lr = label[y]
         r0, r1, r2, r3 = f0[y], f1[y], f2[y], f3[y]
-        x = 0
+        x = run_a[e]
         while x < w:
             i = lr[x]
             if i < 0:
