@@ -159,10 +159,31 @@ def inner_edges(edges: np.ndarray, local_masks: np.ndarray, p: EdgeParams) -> np
         return out
     crop = (slice(box[0], box[1]), slice(box[2], box[3]))
     loc = local[crop]
+    if p.contour_k == 0:  # no dilation: one compiled pass (contour_mask's test inline)
+        out[crop] = _inner_off_contour(edges[crop], loc)
+        return out
     contour = contour_mask(loc)
     k = 2 * p.contour_k + 1
     near = cv2.dilate(contour.view(np.uint8), np.ones((k, k), np.uint8)).view(bool)
     out[crop] = edges[crop].astype(bool) & ~near & (loc > 0)
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _inner_off_contour(edges, loc):
+    """``edges & ~contour_mask(loc) & (loc > 0)``: edge pixels of a mask whose four
+    neighbours (0 beyond the image) all carry its id."""
+    h, w = loc.shape
+    out = np.zeros((h, w), np.bool_)
+    for y in range(h):
+        for x in range(w):
+            v = loc[y, x]
+            if v <= 0 or not edges[y, x]:
+                continue
+            if y == 0 or x == 0 or y == h - 1 or x == w - 1:
+                continue  # beyond the image is 0: a contour pixel
+            if loc[y - 1, x] == v and loc[y + 1, x] == v and loc[y, x - 1] == v:
+                out[y, x] = loc[y, x + 1] == v
     return out
 
 
