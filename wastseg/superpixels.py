@@ -175,7 +175,7 @@ def _feature_crop(
     valid, dmm, px = _valid_depth_mm(np.ascontiguousarray(depth, np.float32), mask, MM_PER_M, rgb)
     # OpenCV's 8-bit LAB is a function of each pixel alone (the same values in any layout):
     # only the mask's pixels, gathered in raster order, are converted
-    lab8 = cv2.cvtColor(px, cv2.COLOR_RGB2LAB) if len(px) else px
+    lab8 = cv2.cvtColor(px[None], cv2.COLOR_RGB2LAB)[0] if len(px) else px  # one long row
     s = sigma if sigma > 0 else 0.8  # depth holes need a kernel even when colour is unsmoothed
     dnum = cv2.GaussianBlur(dmm, (0, 0), s)
     dden = cv2.GaussianBlur(valid, (0, 0), s)
@@ -220,7 +220,7 @@ def _median_where(values, where):
 @njit(cache=True, nogil=True)
 def _valid_depth_mm(depth, mask, scale, rgb):
     """``valid`` = float32 1/0 (depth > 0 inside ``mask``), ``depth * scale * valid``, and
-    the ``rgb`` of the ``mask`` pixels in raster order ((n, 1, 3) uint8)."""
+    the ``rgb`` of the ``mask`` pixels in raster order ((n, 3) uint8)."""
     h, w = depth.shape
     valid = np.empty((h, w), np.float32)
     dmm = np.empty((h, w), np.float32)
@@ -234,14 +234,14 @@ def _valid_depth_mm(depth, mask, scale, rgb):
             v = np.float32(1.0) if (z > 0 and m) else np.float32(0.0)
             valid[y, x] = v
             dmm[y, x] = (s * z) * v
-    px = np.empty((n, 1, 3), np.uint8)
+    px = np.empty((n, 3), np.uint8)
     k = 0
     for y in range(h):
         for x in range(w):
             if mask[y, x]:
-                px[k, 0, 0] = rgb[y, x, 0]
-                px[k, 0, 1] = rgb[y, x, 1]
-                px[k, 0, 2] = rgb[y, x, 2]
+                px[k, 0] = rgb[y, x, 0]
+                px[k, 1] = rgb[y, x, 1]
+                px[k, 2] = rgb[y, x, 2]
                 k += 1
     return valid, dmm, px
 
@@ -249,7 +249,7 @@ def _valid_depth_mm(depth, mask, scale, rgb):
 @njit(cache=True, nogil=True)
 def _finish_features(lab8, m, mask, dnum, dden, dmm, valid, keep_valid):
     """LAB in its units from OpenCV's 8-bit LAB of the ``mask`` pixels in raster order
-    (``lab8``, (n, 1, 3); ``m``: diagonal scale and offset) and the normalised depth
+    (``lab8``, (n, 3); ``m``: diagonal scale and offset) and the normalised depth
     ``dnum / max(dden, 1e-3)`` (``dmm`` itself at valid pixels when ``keep_valid``), both 0
     off ``mask``; also the number of mask pixels the depth kernel did not reach (holes)."""
     h, w = mask.shape
@@ -265,9 +265,9 @@ def _finish_features(lab8, m, mask, dnum, dden, dmm, valid, keep_valid):
         for x in range(w):
             if not mask[y, x]:
                 continue
-            lab[y, x, 0] = m00 * np.float32(lab8[k, 0, 0]) + m03
-            lab[y, x, 1] = m11 * np.float32(lab8[k, 0, 1]) + m13
-            lab[y, x, 2] = m22 * np.float32(lab8[k, 0, 2]) + m23
+            lab[y, x, 0] = m00 * np.float32(lab8[k, 0]) + m03
+            lab[y, x, 1] = m11 * np.float32(lab8[k, 1]) + m13
+            lab[y, x, 2] = m22 * np.float32(lab8[k, 2]) + m23
             k += 1
             d = dden[y, x]
             if keep_valid and valid[y, x] != 0:
