@@ -295,6 +295,59 @@ def test_cli_errors(tmp_path, capsys):
     assert "does not exist" in capsys.readouterr().err
 
 
+def test_config_file_overrides_fields(tmp_path):
+    path = tmp_path / "s.toml"
+    path.write_text("camera_height = 1.3\nfx = 555\nsubpixel = 4\ndust = [0.6, 0.8]\n")
+    c = SynthConfig.load(path)
+    assert (c.camera_height, c.fx, c.subpixel, c.dust) == (1.3, 555.0, 4, (0.6, 0.8))
+    assert isinstance(c.fx, float) and c.fy == SynthConfig().fy
+    assert c.digest() != SynthConfig().digest()
+
+
+def test_the_shipped_other_sensor_config_loads():
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[2] / "docs" / "synth" / "other_sensor.toml"
+    c = SynthConfig.load(path)
+    assert c.camera_height == 1.3 and c.noise_white_px > SynthConfig().noise_white_px
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("camera_hieght = 1.3", "unknown synthetic-scene setting 'camera_hieght'"),
+        ("width = 640.5", "width must be an integer"),
+        ("fx = 'wide'", "fx must be a number"),
+        ("dust = [0.5]", "dust must be a list of 2 numbers"),
+        ("fx = -3.0", "SynthConfig.fx must be non-negative"),
+        ("fx = ", "not valid TOML"),
+    ],
+)
+def test_config_file_errors_name_the_file_and_key(tmp_path, text, message):
+    from wastseg.errors import WastsegError
+
+    path = tmp_path / "bad.toml"
+    path.write_text(text + "\n")
+    with pytest.raises(WastsegError, match=message) as info:
+        SynthConfig.load(path)
+    assert str(info.value).startswith(str(path)) and "\n" not in str(info.value)
+
+
+def test_cli_config_option(tmp_path, capsys):
+    cfg, out = tmp_path / "s.toml", tmp_path / "s.mcap"
+    cfg.write_text("fx = 500.0\nfy = 500.0\n")
+    assert main(["synth", str(out), "--frames", "1", "--kind", "simple", "--config", str(cfg)]) == 0
+    from wastseg.io.recording import open_recording
+
+    with open_recording(out) as rec:
+        assert rec.intrinsics.fx == 500.0
+        expected = render_frame("simple", 0, 0, SynthConfig(fx=500.0, fy=500.0))[0]
+        np.testing.assert_array_equal(rec[0].depth, expected.depth)
+    assert main(["synth", str(out), "--frames", "1", "--config", str(tmp_path / "none.toml")]) == 2
+    err = capsys.readouterr().err
+    assert "none.toml: cannot read" in err and err.count("\n") == 1
+
+
 def test_cli_progress_bar_only_on_a_terminal(tmp_path):
     """With stderr on a real pseudo-terminal the CLI draws a progress bar."""
     import os

@@ -8,7 +8,7 @@ from pathlib import Path
 from wastseg.cli._common import Progress
 from wastseg.errors import WastsegError
 from wastseg.io.writer import RecordingWriter
-from wastseg.synth import generate
+from wastseg.synth import SynthConfig, generate
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -33,6 +33,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--belt-out", metavar="BELT.mcap", help="write the empty-belt frames to this file instead"
     )
+    p.add_argument(
+        "--config",
+        metavar="SYNTH.toml",
+        help="overrides of the scene model's settings (wastseg.synth.SynthConfig fields: "
+        "camera, sensor noise, belt, objects), e.g. another sensor",
+    )
     p.add_argument("--family", choices=("foxglove", "ros2"), default="foxglove")
     p.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd")
     p.add_argument("--color", choices=("jpeg", "png", "rgb8"), default="jpeg")
@@ -54,7 +60,10 @@ def run(args: argparse.Namespace) -> int:
             raise WastsegError(f"{path}: folder {path.parent} does not exist")
     opts = {"family": args.family, "compression": args.compression, "color_format": args.color}
     progress = Progress("synth", args.frames + args.belt_frames)
-    stream = generate(args.frames, args.kind, args.seed, belt_frames=args.belt_frames)
+    config = SynthConfig.load(args.config) if args.config else None
+    stream = generate(
+        args.frames, args.kind, args.seed, belt_frames=args.belt_frames, config=config
+    )
     with RecordingWriter(out, **opts) as w:
         if belt_out is not None:
             with RecordingWriter(belt_out, **opts) as wb:

@@ -8,8 +8,11 @@ Every number the generator uses lives here, with its unit, so a scene is reprodu
 from __future__ import annotations
 
 import hashlib
+import tomllib
 from dataclasses import astuple, dataclass, fields
+from pathlib import Path
 
+from wastseg.errors import WastsegError
 from wastseg.types import Intrinsics
 
 #: Frame rate of the simulated sensor (timestamps are ``t0 + i / FPS``).
@@ -117,6 +120,53 @@ class SynthConfig:
         """Intrinsics shared by the colour and the registered depth image."""
         return Intrinsics(self.fx, self.fy, self.cx, self.cy, self.width, self.height)
 
+    @classmethod
+    def load(cls, path: str | Path) -> SynthConfig:
+        """Read a TOML file of field overrides (``camera_height = 1.3``, ``dust = [0.6, 0.8]``):
+        a sensor, belt or object mix other than the default one.
+
+        Raises
+        ------
+        WastsegError
+            One line naming the file and the key: unreadable file, bad TOML, an unknown field,
+            a value of the wrong type or length, or one that the checks above reject.
+        """
+        p = Path(path)
+        try:
+            raw = tomllib.loads(p.read_text(encoding="utf-8"))
+        except OSError as exc:
+            raise WastsegError(f"{p}: cannot read ({exc.strerror or exc})") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise WastsegError(f"{p}: not valid TOML ({exc})") from None
+        defaults = cls()
+        known = {f.name: getattr(defaults, f.name) for f in fields(cls)}
+        values = {}
+        for key, value in raw.items():
+            if key not in known:
+                raise WastsegError(f"{p}: unknown synthetic-scene setting {key!r}")
+            values[key] = _coerce(p, key, value, known[key])
+        try:
+            return cls(**values)
+        except ValueError as exc:
+            raise WastsegError(f"{p}: {exc}") from None
+
     def digest(self) -> str:
         """Short stable hash of every field (goes into frame keys, so caches tell configs apart)."""
         return hashlib.sha1(repr(astuple(self)).encode()).hexdigest()[:10]
+
+
+def _coerce(path: Path, key: str, value: object, default: object) -> object:
+    """``value`` as the type of the field's default (ints stay ints, tuples keep their length)."""
+    if isinstance(default, tuple):
+        if not isinstance(value, list) or len(value) != len(default):
+            raise WastsegError(f"{path}: {key} must be a list of {len(default)} numbers")
+        return tuple(_coerce(path, key, v, d) for v, d in zip(value, default, strict=True))
+    if isinstance(default, bool) or isinstance(value, bool):
+        raise WastsegError(f"{path}: {key} must be a number, got {value!r}")
+    if isinstance(default, int):
+        if not isinstance(value, int):
+            raise WastsegError(f"{path}: {key} must be an integer, got {value!r}")
+        return value
+    if not isinstance(value, int | float):
+        raise WastsegError(f"{path}: {key} must be a number, got {value!r}")
+    return float(value)
