@@ -119,15 +119,21 @@ def test_mad_is_numpys_median_absolute_deviation(n: int) -> None:
     from wastseg.edges import _mad
 
     rng = np.random.default_rng(n)
-    for rounded in (False, True):  # rounded: many ties
+    for kind in ("normal", "rounded", "half-zero", "negative", "tiny"):
         x = (3 * rng.standard_normal(n)).astype(np.float32)
-        if rounded:
+        if kind == "rounded":  # many ties
             x = np.round(x, 1).astype(np.float32)
+        elif kind == "half-zero":
+            x[: n // 2] = 0.0
+        elif kind == "negative":
+            x = -np.abs(x)
+        elif kind == "tiny":  # subnormal magnitudes
+            x = (x * np.float32(1e-40)).astype(np.float32)
         before = x.copy()
         ref = np.median(np.abs(x - np.median(x)))
         got = np.float32(_mad(x))
-        assert ref.dtype == np.float32 and got.view(np.uint32) == ref.view(np.uint32)
-        np.testing.assert_array_equal(x, before)  # the input is not reordered
+        assert ref.dtype == np.float32 and got.view(np.uint32) == ref.view(np.uint32), kind
+        np.testing.assert_array_equal(x, before)  # the input is left as it was
 
 
 def test_sample_key_is_the_where_expression() -> None:

@@ -329,7 +329,7 @@ def estimate_noise_mm(depth: np.ndarray, mask: np.ndarray) -> float:
         return 0.0
     if second.size > NOISE_SAMPLES:  # a regular subsample is as good and 5x cheaper
         second = second[:: second.size // NOISE_SAMPLES]
-    # np.median(np.abs(second - np.median(second))), float32, by two compiled selections
+    # np.median(np.abs(second - np.median(second))) by two radix selections (exact)
     mad = np.float32(_mad(np.ascontiguousarray(second)))
     return float(MAD_TO_SIGMA * mad / np.sqrt(6.0))
 
@@ -378,29 +378,73 @@ def _second_differences(d, mask, scale):
 
 
 @njit(cache=True, nogil=True)
-def _median32(v):
-    """``np.median`` of a float32 vector (reordered in place): the middle order statistic,
-    or for an even count the float32 sum of the two middle ones halved, as numpy's mean of
-    the two computes it."""
-    n = v.shape[0]
+def _low_rank(keys, high, rank, hist):
+    """The key of the given rank (0-based, counted within the keys whose 16 high bits are
+    ``high``) from a histogram of their 16 low bits (``hist``, zeroed here)."""
+    hist[:] = 0
+    for i in range(keys.shape[0]):
+        if keys[i] >> np.uint32(16) == high:
+            hist[keys[i] & np.uint32(0xFFFF)] += 1
+    lo = 0
+    seen = 0
+    while seen + hist[lo] <= rank:
+        seen += hist[lo]
+        lo += 1
+    return np.uint32((np.uint32(high) << np.uint32(16)) | np.uint32(lo))
+
+
+@njit(cache=True, nogil=True)
+def _median32(keys):
+    """``np.median`` of the float32 values whose :func:`_float_keys` are ``keys``: the middle
+    order statistic, or for an even count the float32 sum of the two middle ones halved,
+    as numpy's mean of the two computes it. The order statistics by a two-level radix
+    selection (16 high bits, then 16 low bits within the high bin): linear and exact."""
+    n = keys.shape[0]
     k = n // 2
-    part = np.partition(v, k)
-    hi = part[k]
+    hist = np.zeros(65536, np.int32)
+    for i in range(n):
+        hist[keys[i] >> np.uint32(16)] += 1
+    cum = np.zeros(65537, np.int64)
+    for j in range(65536):
+        cum[j + 1] = cum[j] + hist[j]
+    low = np.empty(65536, np.int32)
+    hb = np.searchsorted(cum, k, side="right") - 1  # the high bin holding rank k
+    hi = _key_value(_low_rank(keys, hb, k - cum[hb], low))
     if n % 2 == 1:
         return hi
-    lo = part[:k].max()  # the elements before the k-th are the k smallest
+    lb = np.searchsorted(cum, k - 1, side="right") - 1
+    lo = _key_value(_low_rank(keys, lb, k - 1 - cum[lb], low))
     return np.float32(np.float32(lo + hi) / np.float32(2.0))
+
+
+@njit(cache=True, nogil=True)
+def _float_keys(vals):
+    """uint32 keys that order like the float32 ``vals`` (no NaN): the sign bit flipped for
+    positives, all bits for negatives."""
+    bits = vals.view(np.uint32)
+    keys = np.empty(vals.shape[0], np.uint32)
+    for i in range(vals.shape[0]):
+        b = bits[i]
+        keys[i] = b ^ np.uint32(0xFFFFFFFF) if b >> np.uint32(31) else b ^ np.uint32(0x80000000)
+    return keys
+
+
+@njit(cache=True, nogil=True)
+def _key_value(key):
+    """The float32 whose :func:`_float_keys` key is ``key``."""
+    b = key ^ np.uint32(0x80000000) if key >> np.uint32(31) else key ^ np.uint32(0xFFFFFFFF)
+    return np.array([b], np.uint32).view(np.float32)[0]
 
 
 @njit(cache=True, nogil=True)
 def _mad(second):
     """The median absolute deviation from the median (float32) of a nonempty float32 vector,
     as ``np.median(np.abs(second - np.median(second)))``."""
-    m = _median32(second.copy())
+    m = _median32(_float_keys(second))
     dev = np.empty_like(second)
     for i in range(second.shape[0]):
         dev[i] = abs(second[i] - m)
-    return _median32(dev)
+    return _median32(_float_keys(dev))
 
 
 @njit(cache=True, nogil=True)
