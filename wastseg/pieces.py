@@ -145,17 +145,17 @@ def _pieces_kernel(out, edges, depth, min_px, max_px, rim_share, step_mm):
         if main[lab[i]] == 0 or size[i] > size[main[lab[i]]]:
             main[lab[i]] = i
     cand = np.zeros(n + 1, np.bool_)
-    any_cand = False
+    largest = 0
     for i in range(1, n + 1):
         if main[lab[i]] != i and min_px <= size[i] < max_px:
             cand[i] = True
-            any_cand = True
-    if not any_cand:
+            largest = max(largest, size[i])
+    if largest == 0:
         return
     stamp = np.zeros((h, w), np.int32)  # the last piece that counted a pixel
-    pix = np.empty(max_px, np.int64)
-    own = np.empty(max_px, np.float32)
-    other = np.empty(max_px * (2 * STEP_RING_PX + 1) ** 2, np.float32)
+    pix = np.empty(largest, np.int64)
+    own = np.empty(largest, np.float32)
+    other = np.empty(largest * (2 * STEP_RING_PX + 1) ** 2, np.float32)
     nxt = np.int64(out.max()) + 1
     for i in range(1, n + 1):
         if not cand[i]:
