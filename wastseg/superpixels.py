@@ -347,18 +347,23 @@ def _seed_grid(local, nreg, px_per_sp):
     x1 = np.zeros(nreg + 1, np.int64)
     sy = np.zeros(nreg + 1)
     sx = np.zeros(nreg + 1)
-    for y in range(h):
-        for x in range(w):
+    for y in range(h):  # per run of one mask along the row: integer sums, exact in float64
+        x = 0
+        while x < w:
             r = local[y, x]
+            a = x
+            while x < w and local[y, x] == r:
+                x += 1
             if r == 0:
                 continue
-            area[r] += 1
-            sy[r] += y
-            sx[r] += x
+            k = x - a
+            area[r] += k
+            sy[r] += y * k
+            sx[r] += (a + x - 1) * k // 2
             y0[r] = min(y0[r], y)
-            x0[r] = min(x0[r], x)
+            x0[r] = min(x0[r], a)
             y1[r] = max(y1[r], y + 1)
-            x1[r] = max(x1[r], x + 1)
+            x1[r] = max(x1[r], x)
     step = np.ones(nreg + 1)
     cap = 0
     for r in range(1, nreg + 1):
@@ -663,8 +668,7 @@ def _enforce_connectivity(raw, region, min_size, out):
         new_id[i] = new_id[root]
     for y in range(y0, y1):
         for x in range(x0, x1):
-            if out[y, x] > 0:
-                out[y, x] = new_id[out[y, x]]
+            out[y, x] = new_id[out[y, x]]  # new_id[0] is 0: no branch
     return count
 
 
