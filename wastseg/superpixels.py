@@ -692,6 +692,8 @@ def _accumulate(labels, n, local, lab, depth_mm):
             i = v - 1
             s0, s1, s2, s3 = sums[i, 0], sums[i, 1], sums[i, 2], sums[i, 3]
             s4, s5, s6 = sums[i, 4], sums[i, 5], sums[i, 6]
+            region[i] = local[y, x]  # a run lies in one local mask
+            below = y + 1 < h
             while x < w and labels[y, x] == v:
                 s0 += 1.0
                 s1 += lab[y, x, 0]
@@ -700,24 +702,22 @@ def _accumulate(labels, n, local, lab, depth_mm):
                 s4 += depth_mm[y, x]
                 s5 += x
                 s6 += y
-                region[i] = local[y, x]
-                if x + 1 < w:
-                    u = labels[y, x + 1]
+                if below:
+                    u = labels[y + 1, x]
                     if u != 0 and u != v:
                         c = min(u, v) * (n + 1) + max(u, v)
                         if m == 0 or codes[m - 1] != c:  # runs along a boundary: sort less
                             codes[m] = c
                             m += 1
-                if y + 1 < h:
-                    u = labels[y + 1, x]
-                    if u != 0 and u != v:
-                        c = min(u, v) * (n + 1) + max(u, v)
-                        if m == 0 or codes[m - 1] != c:
-                            codes[m] = c
-                            m += 1
                 x += 1
             sums[i, 0], sums[i, 1], sums[i, 2], sums[i, 3] = s0, s1, s2, s3
             sums[i, 4], sums[i, 5], sums[i, 6] = s4, s5, s6
+            # the right neighbour differs only at the run's end (the codes are sorted and
+            # deduplicated below, so their order does not matter)
+            if x < w and labels[y, x] != 0:
+                u = labels[y, x]
+                codes[m] = min(u, v) * (n + 1) + max(u, v)
+                m += 1
     return sums, region, _unique_codes(codes[:m], n)
 
 

@@ -525,12 +525,7 @@ def _ring_samples(dist, dtl, not_cand_s, lab, height, lo, hi, s, gap, reach):
         for x in range(ws):
             if not_cand_s[y, x] == 0:
                 nearest[dtl[y, x]] = lab[y * s, x * s]
-    m = 0
-    for y in range(hs):
-        for x in range(ws):
-            d = dist[y, x]
-            if d <= reach and d > gap and height[y * s, x * s] <= lo[y * s, x * s]:
-                m += 1
+    m = hs * ws  # room for every strided pixel: one pass, the used part returned
     blob = np.empty(m, np.int64)
     rr = np.empty(m, np.int64)
     rc = np.empty(m, np.int64)
@@ -549,7 +544,7 @@ def _ring_samples(dist, dtl, not_cand_s, lab, height, lo, hi, s, gap, reach):
                 lo_r[i] = lo[y * s, x * s]
                 hi_r[i] = hi[y * s, x * s]
                 i += 1
-    return nearest, blob, rr, rc, sample, lo_r, hi_r
+    return nearest, blob[:i], rr[:i], rc[:i], sample[:i], lo_r[:i], hi_r[:i]
 
 
 def _fit_planes(
