@@ -222,3 +222,62 @@ def _first_seen(flat, rank):
                 r = n
             out[i] = r
     return out
+
+
+@njit(cache=True, nogil=True)
+def flood_pieces(labels, blocked, use_blocked):
+    """4-connected pieces of equal nonzero label, numbered 1..n in raster order of their first
+    pixel; with ``use_blocked``, pixels where ``blocked`` is True belong to no piece and cut
+    the pieces they run through (``blocked`` is not read otherwise and may be a 1x1 array).
+
+    Returns the (H, W) int32 piece image (0 outside) and, per piece (entry 0 unused), its
+    size, its label and the flat index of its first pixel (int64 arrays of length n + 1).
+    """
+    h, w = labels.shape
+    piece = np.zeros((h, w), np.int32)  # int32 pieces and a flat int32 stack: half the memory
+    stack = np.empty(h * w, np.int32)
+    dy = (-1, 1, 0, 0)
+    dx = (0, 0, -1, 1)
+    sizes = [0]
+    owner = [np.int64(0)]
+    firsts = [0]
+    n = 0
+    for y in range(h):
+        for x in range(w):
+            v = np.int64(labels[y, x])
+            if v == 0 or piece[y, x] != 0 or (use_blocked and blocked[y, x]):
+                continue
+            n += 1
+            piece[y, x] = n
+            stack[0] = y * w + x
+            top = 1
+            count = 0
+            while top > 0:
+                top -= 1
+                py, px = divmod(stack[top], w)
+                count += 1
+                for q in range(4):
+                    ny = py + dy[q]
+                    nx = px + dx[q]
+                    if (
+                        0 <= ny < h and 0 <= nx < w and piece[ny, nx] == 0
+                        and labels[ny, nx] == v and not (use_blocked and blocked[ny, nx])
+                    ):  # fmt: skip
+                        piece[ny, nx] = n
+                        stack[top] = ny * w + nx
+                        top += 1
+            sizes.append(count)
+            owner.append(v)
+            firsts.append(y * w + x)
+    return piece, np.array(sizes, np.int64), np.array(owner), np.array(firsts, np.int64)
+
+
+@njit(cache=True, nogil=True)
+def largest_pieces(size, owner):
+    """Per label (index = label), its largest piece of :func:`flood_pieces` (the first one on
+    ties); 0 for labels without a piece."""
+    main = np.zeros(owner.max() + 1, np.int64)
+    for i in range(1, size.shape[0]):
+        if main[owner[i]] == 0 or size[i] > size[main[owner[i]]]:
+            main[owner[i]] = i
+    return main

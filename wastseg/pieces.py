@@ -38,6 +38,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from wastseg.labels import flood_pieces, largest_pieces
 from wastseg.params import RefineParams
 
 #: Width (px) of the ring round a piece whose background share puts it on the rim.
@@ -101,49 +102,13 @@ def _pieces_kernel(out, edges, depth, min_px, max_px, rim_share, step_mm):
     """Flood the pieces (4-connected, equal label, no edge pixel; raster order), find each
     label's largest, test the small others and relabel the ones that pass, in place."""
     h, w = out.shape
-    piece = np.zeros((h, w), np.int32)
-    stack = np.empty(h * w, np.int32)
     dy = (-1, 1, 0, 0)
     dx = (0, 0, -1, 1)
-    sizes = [0]
-    owner = [0]
-    firsts = [0]
-    n = 0
-    for y in range(h):
-        for x in range(w):
-            v = out[y, x]
-            if v == 0 or edges[y, x] or piece[y, x] != 0:
-                continue
-            n += 1
-            piece[y, x] = n
-            stack[0] = y * w + x
-            top = 1
-            count = 0
-            while top > 0:
-                top -= 1
-                py, px = divmod(stack[top], w)
-                count += 1
-                for q in range(4):
-                    ny = py + dy[q]
-                    nx = px + dx[q]
-                    if (
-                        0 <= ny < h and 0 <= nx < w and piece[ny, nx] == 0
-                        and out[ny, nx] == v and not edges[ny, nx]
-                    ):  # fmt: skip
-                        piece[ny, nx] = n
-                        stack[top] = ny * w + nx
-                        top += 1
-            sizes.append(count)
-            owner.append(v)
-            firsts.append(y * w + x)
+    piece, size, lab, firsts = flood_pieces(out, edges, True)
+    n = size.shape[0] - 1
     if n < 2:
         return
-    size = np.array(sizes)
-    lab = np.array(owner)
-    main = np.zeros(lab.max() + 1, np.int64)  # largest piece of each label (first on ties)
-    for i in range(1, n + 1):
-        if main[lab[i]] == 0 or size[i] > size[main[lab[i]]]:
-            main[lab[i]] = i
+    main = largest_pieces(size, lab)
     cand = np.zeros(n + 1, np.bool_)
     largest = 0
     for i in range(1, n + 1):

@@ -26,7 +26,7 @@ import numpy as np
 from numba import njit
 
 from wastseg.ambiguous import Ambiguity, components
-from wastseg.labels import consecutive
+from wastseg.labels import consecutive, flood_pieces, largest_pieces
 from wastseg.necks import split_necks
 from wastseg.occlusion import join_occluded
 from wastseg.params import RefineParams, RelabelParams
@@ -577,45 +577,14 @@ def _refine_pass(work: np.ndarray, min_px: int, keep_px: int = 0) -> bool:
 @njit(cache=True, nogil=True)
 def _refine_kernel(work, min_px, keep_px):
     h, w = work.shape
-    piece = np.zeros((h, w), np.int32)  # int32 pieces and a flat int32 stack: half the memory
-    stack = np.empty(h * w, np.int32)
     dy = (-1, 1, 0, 0)
     dx = (0, 0, -1, 1)
-    sizes = [0]
-    owner = [0]
-    n = 0
-    for y in range(h):  # 4-connected pieces of equal label
-        for x in range(w):
-            v = np.int64(work[y, x])
-            if v == 0 or piece[y, x] != 0:
-                continue
-            n += 1
-            piece[y, x] = n
-            stack[0] = y * w + x
-            top = 1
-            count = 0
-            while top > 0:
-                top -= 1
-                py, px = divmod(stack[top], w)
-                count += 1
-                for q in range(4):
-                    ny = py + dy[q]
-                    nx = px + dx[q]
-                    if 0 <= ny < h and 0 <= nx < w and piece[ny, nx] == 0 and work[ny, nx] == v:
-                        piece[ny, nx] = n
-                        stack[top] = ny * w + nx
-                        top += 1
-            sizes.append(count)
-            owner.append(v)
+    piece, size, lab, _ = flood_pieces(work, np.zeros((1, 1), np.bool_), False)
+    n = size.shape[0] - 1
     if n == 0:
         return False
-    size = np.array(sizes)
-    lab = np.array(owner)
     nl = lab.max() + 1
-    main = np.zeros(nl, np.int64)  # largest piece of each label (first one on ties)
-    for i in range(1, n + 1):
-        if main[lab[i]] == 0 or size[i] > size[main[lab[i]]]:
-            main[lab[i]] = i
+    main = largest_pieces(size, lab)
     frag = np.zeros(n + 1, np.bool_)
     own = np.zeros(n + 1, np.int64)
     anyfrag = False
