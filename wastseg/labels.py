@@ -224,6 +224,21 @@ def _first_seen(flat, rank):
     return out
 
 
+def check_shapes(**arrays: object) -> None:
+    """Raise ``ValueError`` naming every array and its shape unless all have one shape.
+
+    >>> check_shapes(labels=np.zeros((2, 3)), edges=np.zeros((2, 3)))
+    >>> check_shapes(labels=np.zeros((2, 3)), edges=np.zeros((3, 2)))
+    Traceback (most recent call last):
+    ...
+    ValueError: `labels` (2, 3) and `edges` (3, 2) must have one shape
+    """
+    shapes = {name: np.shape(a) for name, a in arrays.items()}
+    if len(set(shapes.values())) > 1:
+        named = [f"`{name}` {shape}" for name, shape in shapes.items()]
+        raise ValueError(f"{', '.join(named[:-1])} and {named[-1]} must have one shape")
+
+
 @njit(cache=True, nogil=True)
 def flood_pieces(labels, blocked, use_blocked):
     """4-connected pieces of equal nonzero label, numbered 1..n in raster order of their first

@@ -38,7 +38,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from wastseg.labels import flood_pieces, largest_pieces
+from wastseg.labels import check_shapes, flood_pieces, largest_pieces
 from wastseg.params import RefineParams
 
 #: Width (px) of the ring round a piece whose background share puts it on the rim.
@@ -77,11 +77,7 @@ def split_edge_pieces(
         If the shapes differ.
     """
     labels = np.asarray(labels)
-    if np.shape(edges) != labels.shape or np.shape(depth_mm) != labels.shape:
-        raise ValueError(
-            f"`labels` {labels.shape}, `edges` {np.shape(edges)} and `depth_mm` "
-            f"{np.shape(depth_mm)} must have one shape"
-        )
+    check_shapes(labels=labels, edges=edges, depth_mm=depth_mm)
     out = labels.astype(np.int32, copy=True)
     if p.edge_piece_max_px <= 0 or not out.any():
         return out

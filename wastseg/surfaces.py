@@ -42,6 +42,7 @@ import cv2
 import numpy as np
 from numba import njit
 
+from wastseg.labels import check_shapes
 from wastseg.params import RefineParams
 
 #: Shortest common boundary (4-adjacent pixel pairs) that is looked at.
@@ -88,11 +89,7 @@ def merge_surfaces(
         If the shapes differ.
     """
     labels = np.asarray(labels)
-    if np.shape(edges) != labels.shape or np.shape(depth_mm) != labels.shape:
-        raise ValueError(
-            f"`labels` {labels.shape}, `edges` {np.shape(edges)} and `depth_mm` "
-            f"{np.shape(depth_mm)} must have one shape"
-        )
+    check_shapes(labels=labels, edges=edges, depth_mm=depth_mm)
     out = labels.astype(np.int32, copy=True)
     if not p.merge_surfaces or out.max() < 2:
         return out
