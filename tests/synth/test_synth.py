@@ -304,12 +304,13 @@ def test_config_file_overrides_fields(tmp_path):
     assert c.digest() != SynthConfig().digest()
 
 
-def test_the_shipped_other_sensor_config_loads():
+@pytest.mark.parametrize(("name", "height"), [("other_sensor", 1.3), ("coarse_sensor", 1.4)])
+def test_the_shipped_sensor_configs_load(name, height):
     from pathlib import Path
 
-    path = Path(__file__).resolve().parents[2] / "docs" / "synth" / "other_sensor.toml"
+    path = Path(__file__).resolve().parents[2] / "docs" / "synth" / f"{name}.toml"
     c = SynthConfig.load(path)
-    assert c.camera_height == 1.3 and c.noise_white_px > SynthConfig().noise_white_px
+    assert c.camera_height == height and c.noise_white_px > SynthConfig().noise_white_px
 
 
 @pytest.mark.parametrize(
