@@ -249,6 +249,28 @@ def test_opening_and_min_area_clean_the_local_masks(flat_model) -> None:
     assert bridged.mask[speck].all()
 
 
+def test_a_small_raised_part_is_kept_and_a_small_belt_bump_dropped(flat_model) -> None:
+    """Below min_area_px, a component of min_raised_area_px or more survives when its median
+    height reaches min_raised_height_mm (the visible tip of an occluded stone, 30 mm high), and
+    not when it is a low bump of the belt (6 mm, with a 12 mm crest that seeds the hysteresis)."""
+    depth = noisy(np.full((H, W), BELT_M))
+    tip, bump = box_mask(slice(10, 18), slice(10, 18)), box_mask(slice(40, 50), slice(40, 50))
+    depth[tip] -= 0.030
+    depth[bump] -= 0.006
+    depth[44:47, 44:47] -= 0.006
+    p = BackgroundParams()
+    assert 64 < p.min_area_px and p.min_raised_area_px <= 64
+    fg = foreground(frame(depth), flat_model, p)
+    assert fg.n_local == 1 and fg.mask[tip].mean() > 0.8 and not fg.mask[bump].any()
+    by_area = foreground(frame(depth), flat_model, BackgroundParams(min_area_px=40))
+    assert by_area.n_local == 2  # both pass an area filter alone: the height decides
+    off = foreground(frame(depth), flat_model, BackgroundParams(min_raised_area_px=0))
+    assert off.n_local == 0
+    higher = foreground(frame(depth), flat_model, BackgroundParams(min_raised_height_mm=35.0))
+    assert higher.n_local == 0  # the tip's 30 mm no longer reach
+    assert Params.preset("paper").background.min_raised_area_px == 0
+
+
 def test_foreground_result_is_read_only(flat_model) -> None:
     fg = foreground(frame(noisy(np.full((H, W), BELT_M))), flat_model, BackgroundParams())
     assert isinstance(fg, Foreground)

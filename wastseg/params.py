@@ -267,6 +267,22 @@ class BackgroundParams(StageParams):
     plane_seed: int = param(0, min=0, max=2**31 - 1, help="RANSAC random seed (plane mode)")
     open_px: int = param(1, min=0, max=10, unit="px", help="opening radius of the foreground mask")
     min_area_px: int = param(150, min=0, max=20000, unit="px", help="drop smaller local masks")
+    min_raised_area_px: int = param(
+        40,
+        min=0,
+        max=20000,
+        unit="px",
+        help="keep smaller local masks down to this size whose median height reaches "
+        "min_raised_height_mm (0 = off)",
+    )
+    min_raised_height_mm: float = param(
+        20.0,
+        min=0.0,
+        max=500.0,
+        step=0.5,
+        unit="mm",
+        help="median height that keeps a local mask smaller than min_area_px",
+    )
 
 
 @dataclass(frozen=True)
@@ -702,6 +718,7 @@ PAPER_PRESET: Final[dict[str, Any]] = {
     "background.low_height_mm": 8.0,
     "background.edge_refine": False,
     "background.rim_fill": False,
+    "background.min_raised_area_px": 0,
     "slic.depth_weight": 0.0,
     "edges.method": "sobel",
     "edges.normal_edges": False,

@@ -14,7 +14,9 @@ NaN where it is unknown, and a high and a low threshold per pixel. From there:
 4. holes without depth: a hole of the mask (4-connected, not reaching the image border) of at
    most ``p.max_hole_px`` pixels, at least half of them without a height, is filled;
 5. opening with a disc of radius ``p.open_px``; connected components (8-neighbourhood) smaller
-   than ``p.min_area_px`` are dropped; the rest are numbered 1..N in raster order;
+   than ``p.min_area_px`` are dropped, unless they hold at least ``p.min_raised_area_px``
+   pixels and the median of their heights reaches ``p.min_raised_height_mm`` (a small part of
+   an object, not a belt bump); the rest are numbered 1..N in raster order;
 6. rim fill (``p.rim_fill``): depth-less pixels within ``p.rim_px`` of a blob join it by the
    vote of their valid neighbours, unless the projector-shadow geometry puts them on the belt
    (:func:`fill_rim`); no blob is merged, the numbering stays in raster order;
@@ -307,7 +309,7 @@ def _segment_crop(
         r = p.open_px
         disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
         mask = cv2.morphologyEx(mask.view(np.uint8), cv2.MORPH_OPEN, disc).view(bool)  # 0/1
-    labels, n = _label(mask, p.min_area_px)
+    labels, n = _label(mask, p.min_area_px, height, p.min_raised_area_px, p.min_raised_height_mm)
     if p.rim_fill and n > 0:
         labels = fill_rim(labels, height, depth, fx, p)
     return labels, n
@@ -723,10 +725,26 @@ def _fill_where(out, lab, fill):
                 out[y, x] = True
 
 
-def _label(mask: np.ndarray, min_area_px: int) -> tuple[np.ndarray, int]:
-    """8-connected components of at least ``min_area_px`` pixels, numbered 1..N (int32)."""
+def _label(
+    mask: np.ndarray,
+    min_area_px: int,
+    height: np.ndarray | None = None,
+    raised_area_px: int = 0,
+    raised_mm: float = 0.0,
+) -> tuple[np.ndarray, int]:
+    """8-connected components of at least ``min_area_px`` pixels, numbered 1..N (int32).
+
+    With ``height`` and ``0 < raised_area_px < min_area_px``, a smaller component of at least
+    ``raised_area_px`` pixels is kept too when the median of its known heights reaches
+    ``raised_mm``."""
     n, lab = cv2.connectedComponents(mask.view(np.uint8), connectivity=8, ltype=cv2.CV_32S)
-    keep = _areas(lab, n) >= min_area_px  # (cv2's WithStats costs 5x: centroids in double)
+    area = _areas(lab, n)  # (cv2's WithStats costs 5x: centroids in double)
+    keep = area >= min_area_px
+    if height is not None and 0 < raised_area_px < min_area_px:
+        small = (area >= raised_area_px) & ~keep
+        small[0] = False
+        if small.any():
+            keep |= _raised(lab, height, small, area, np.float32(raised_mm))
     keep[0] = False
     n_keep = int(keep.sum())
     if n_keep == n - 1:  # cv2 numbers components 1..n-1 in raster order already
@@ -748,6 +766,32 @@ def _areas(lab, n):
             if v != 0:
                 area[v] += 1
     return area
+
+
+@njit(cache=True, nogil=True)
+def _raised(lab, height, small, area, raised_mm):
+    """For the components flagged in ``small``: whether the median of their finite heights
+    reaches ``raised_mm`` (False without any)."""
+    n = small.shape[0]
+    start = np.zeros(n + 1, np.int64)
+    for j in range(n):
+        start[j + 1] = start[j] + (area[j] if small[j] else 0)
+    vals = np.empty(start[n], np.float32)
+    fill = start[:n].copy()
+    h, w = lab.shape
+    for y in range(h):
+        for x in range(w):
+            v = lab[y, x]
+            if v != 0 and small[v]:
+                z = height[y, x]
+                if z == z:  # NaN: unknown height
+                    vals[fill[v]] = z
+                    fill[v] += 1
+    out = np.zeros(n, np.bool_)
+    for j in range(n):
+        if small[j] and fill[j] > start[j]:
+            out[j] = np.median(vals[start[j] : fill[j]]) >= raised_mm
+    return out
 
 
 @njit(cache=True, nogil=True)
