@@ -266,7 +266,13 @@ class BackgroundParams(StageParams):
     )
     plane_seed: int = param(0, min=0, max=2**31 - 1, help="RANSAC random seed (plane mode)")
     open_px: int = param(1, min=0, max=10, unit="px", help="opening radius of the foreground mask")
-    min_area_px: int = param(150, min=0, max=20000, unit="px", help="drop smaller local masks")
+    min_area_px: int = param(
+        150,
+        min=0,
+        max=20000,
+        unit="px",
+        help="drop smaller local masks (unless raised: min_raised_area_px)",
+    )
     min_raised_area_px: int = param(
         40,
         min=0,
