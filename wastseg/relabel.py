@@ -275,7 +275,7 @@ def _new_bodies(
     """
     if np.count_nonzero(ambiguous) < p.new_body_px:  # pieces are cut from the ambiguous set
         return
-    edge = cv2.dilate(edges.view(np.uint8), np.ones((3, 3), np.uint8))
+    edge = cv2.dilate(edges.view(np.uint8), np.ones((3, 3), np.uint8)).view(bool)  # 0/1
     _new_body_kernel(
         out, np.ascontiguousarray(ambiguous), edge, np.ascontiguousarray(bodies),
         np.int64(n_bodies), np.int64(p.new_body_px),
@@ -287,42 +287,22 @@ def _new_body_kernel(out, ambiguous, edge, bodies, n_bodies, min_px):
     """Flood the pieces of ``ambiguous & ~edge`` (4-connected, raster order), note their size
     and whether they touch a body, and label the large free ones in ``out``."""
     h, w = ambiguous.shape
-    piece = np.zeros((h, w), np.int32)
-    stack = np.empty(h * w, np.int32)
-    dy = (-1, 1, 0, 0)
-    dx = (0, 0, -1, 1)
-    sizes = [0]
-    touch = [False]
-    n = 0
+    piece, sizes, _, _ = flood_pieces(ambiguous, edge, True)
+    n = sizes.shape[0] - 1
+    touch = np.zeros(n + 1, np.bool_)  # a piece pixel on a body or 4-adjacent to one
     for y in range(h):
         for x in range(w):
-            if piece[y, x] != 0 or not ambiguous[y, x] or edge[y, x] != 0:
+            i = piece[y, x]
+            if i == 0 or touch[i]:
                 continue
-            n += 1
-            piece[y, x] = n
-            stack[0] = y * w + x
-            top = 1
-            count = 0
-            near = False
-            while top > 0:
-                top -= 1
-                py, px = divmod(stack[top], w)
-                count += 1
-                if bodies[py, px] > 0:
-                    near = True
-                for q in range(4):
-                    ny = py + dy[q]
-                    nx = px + dx[q]
-                    if ny < 0 or ny >= h or nx < 0 or nx >= w:
-                        continue
-                    if bodies[ny, nx] > 0:
-                        near = True
-                    if piece[ny, nx] == 0 and ambiguous[ny, nx] and edge[ny, nx] == 0:
-                        piece[ny, nx] = n
-                        stack[top] = ny * w + nx
-                        top += 1
-            sizes.append(count)
-            touch.append(near)
+            if (
+                bodies[y, x] > 0
+                or (y > 0 and bodies[y - 1, x] > 0)
+                or (y + 1 < h and bodies[y + 1, x] > 0)
+                or (x > 0 and bodies[y, x - 1] > 0)
+                or (x + 1 < w and bodies[y, x + 1] > 0)
+            ):
+                touch[i] = True
     if n == 0:
         return
     new = np.zeros(n + 1, np.int32)
