@@ -346,10 +346,3 @@ def _shadow_runs(ys, xs, lab, height, z, s, occ):
             if lab[y, c] > 0 and np.isfinite(height[y, c]) and z[y, c] < zo[i]:
                 zo[i] = z[y, c]
     return ends, kl, lx, zo
-
-
-def _box_sum(mask: np.ndarray, size: tuple[int, int]) -> np.ndarray:
-    """Count of ``mask`` pixels in the window round each pixel (nothing beyond the border)."""
-    return cv2.boxFilter(
-        mask.view(np.uint8), cv2.CV_32F, size, normalize=False, borderType=cv2.BORDER_CONSTANT
-    )
