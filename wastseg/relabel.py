@@ -338,7 +338,7 @@ def refine(
     fragment: it gets a label of its own (pixels relabeled to a body they do not touch). A
     fragment without labelled neighbours keeps its label. Two passes settle fragments that
     only touch other fragments. Then, with ``p.split_necks`` and a ``neck_support``, segments
-    are cut where their outline pinches (:func:`wastseg.necks.split_necks`). Last, with
+    are cut where their outline pinches (:func:`wastseg.necks.split_necks`). Then, with
     ``p.edge_piece_max_px > 0``, ``edges`` and ``depth_mm``, small pieces that depth edges cut
     off a segment's rim or at another height get labels of their own
     (:func:`wastseg.pieces.split_edge_pieces`). Last, with ``p.merge_surfaces``, ``edges``,
