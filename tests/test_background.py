@@ -271,6 +271,45 @@ def test_a_small_raised_part_is_kept_and_a_small_belt_bump_dropped(flat_model) -
     assert Params.preset("paper").background.min_raised_area_px == 0
 
 
+def test_a_large_depthless_region_away_from_blobs_is_an_object(flat_model) -> None:
+    """A dark object returns no depth: a 12x14 px hole where the belt model saw depth is a
+    local mask of its own, numbered in raster order with the raised blobs. Specks, thin
+    dropout lines and a hole beside a blob (its rim or shadow) are not objects, nor is a hole
+    where the belt was never measured."""
+    depth = noisy(np.full((H, W), BELT_M))
+    dark = box_mask(slice(5, 17), slice(40, 54))
+    box = box_mask(slice(30, 45), slice(10, 25))
+    depth[box] -= 0.030
+    depth[dark] = 0.0
+    depth[50:52, 40:42] = 0.0  # a speck
+    depth[40, 40:75] = 0.0  # a one-pixel dropout line
+    depth[30:45, 25:30] = 0.0  # a 5 px shadow beside the box
+    p = BackgroundParams()
+    assert p.depthless_min_px <= 12 * 14 - 2 * (12 + 14)  # the opened core of `dark`
+    fg = foreground(frame(depth), flat_model, p)
+    assert fg.n_local == 2
+    assert fg.local_masks[dark].min() == 1 and fg.local_masks[box].max() == 2  # raster order
+    assert (fg.local_masks == 1).sum() == dark.sum()  # grown back to the hole's outline
+    assert not fg.mask[50:52, 40:42].any() and not fg.mask[40, 56:75].any()
+    assert np.isnan(fg.height_mm[dark]).all()  # no height is invented
+    off = foreground(frame(depth), flat_model, BackgroundParams(depthless_min_px=0))
+    assert off.n_local == 1 and not off.mask[dark].any()
+    bigger = foreground(frame(depth), flat_model, BackgroundParams(depthless_min_px=200))
+    assert bigger.n_local == 1
+    capped = foreground(frame(depth), flat_model, BackgroundParams(depthless_max_px=50))
+    assert capped.n_local == 1
+    # the same hole beside the box is the box's business (rim fill), not a new object
+    beside = noisy(np.full((H, W), BELT_M))
+    beside[box] -= 0.030
+    beside[28:40, 25:39] = 0.0
+    assert foreground(frame(beside), flat_model, p).n_local == 1
+    # where the belt was never measured there is no evidence of an object
+    unseen = [frame(np.where(dark, 0.0, f.depth), i) for i, f in enumerate(belt_frames(20))]
+    blind = fit_gmm(unseen, BackgroundParams())
+    assert foreground(frame(depth), blind, p).n_local == 1
+    assert Params.preset("paper").background.depthless_min_px == 0
+
+
 def test_foreground_result_is_read_only(flat_model) -> None:
     fg = foreground(frame(noisy(np.full((H, W), BELT_M))), flat_model, BackgroundParams())
     assert isinstance(fg, Foreground)

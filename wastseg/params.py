@@ -289,6 +289,21 @@ class BackgroundParams(StageParams):
         unit="mm",
         help="median height that keeps a local mask smaller than min_area_px",
     )
+    depthless_min_px: int = param(
+        100,
+        min=0,
+        max=20000,
+        unit="px",
+        help="a depth-less region this large (after an opening), away from every blob, where "
+        "the belt model saw depth, is an object (0 = off; GMM mode)",
+    )
+    depthless_max_px: int = param(
+        20000,
+        min=1,
+        max=1000000,
+        unit="px",
+        help="largest depth-less region taken as an object",
+    )
 
 
 @dataclass(frozen=True)
@@ -725,6 +740,7 @@ PAPER_PRESET: Final[dict[str, Any]] = {
     "background.edge_refine": False,
     "background.rim_fill": False,
     "background.min_raised_area_px": 0,
+    "background.depthless_min_px": 0,
     "slic.depth_weight": 0.0,
     "edges.method": "sobel",
     "edges.normal_edges": False,

@@ -21,7 +21,10 @@ NaN where it is unknown, and a high and a low threshold per pixel. From there:
    vote of their valid neighbours, unless the projector-shadow geometry puts them on the belt
    (:func:`fill_rim`); no blob is merged, the numbering stays in raster order;
 7. dropout fill (``p.dropout_fill``): a depth-less region on one blob's edge joins the blob
-   where its colour is nearer the blob's than the belt's (:func:`fill_dropouts`).
+   where its colour is nearer the blob's than the belt's (:func:`fill_dropouts`);
+8. objects without depth (``p.depthless_min_px``, GMM mode): a large depth-less region away
+   from every blob, where the belt model saw depth, is a local mask of its own
+   (:func:`add_depthless`); the local masks are renumbered in raster order.
 """
 
 from __future__ import annotations
@@ -40,6 +43,7 @@ from wastseg.background._boundary import (
     fill_rim,
     refine_steps,
 )
+from wastseg.background._depthless import add_depthless
 from wastseg.background._dropouts import fill_dropouts
 from wastseg.background._gmm import GmmModel
 from wastseg.background._plane import PlaneModel, fit_plane
@@ -168,6 +172,15 @@ def foreground(frame: Frame, model: BackgroundModel | None, p: BackgroundParams)
             )
         surface, hi, lo = _gmm_levels(model, p)
         height = _height_mm(surface, frame.depth, np.float32(MM_PER_M))
+        fg = _segment(height, hi, lo, frame, p)
+        if p.depthless_min_px <= 0:
+            return fg
+        labels, n = add_depthless(
+            np.asarray(fg.local_masks), fg.n_local, frame.depth, np.isfinite(surface), p
+        )
+        if n == fg.n_local:
+            return fg
+        return Foreground(labels > 0, fg.height_mm, labels, n, fg.belt_offset_mm)
     elif isinstance(model, PlaneModel):
         height = model.height_mm(frame.depth, frame.intrinsics)
         thr = max(p.threshold_sigma * max(model.noise_mm, p.min_sigma_mm), p.min_height_mm)

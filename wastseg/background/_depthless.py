@@ -1,0 +1,104 @@
+"""Objects the sensor sees no depth on: large depth-less regions where the belt was measured.
+
+A dark (IR-absorbing), glossy or wet object can return no depth at all. It is then a hole in
+the depth map, not a raised blob, and no height test can find it. The empty belt, however, was
+measured there: every training frame of a :class:`~wastseg.background.GmmModel` that saw the
+pixel had depth at it, and the belt's own dropouts are specks, ragged lines along depth steps
+and projector shadows beside raised objects. So a depth-less region that is
+
+- on pixels the belt model observed,
+- still at least ``depthless_min_px`` px after an opening with a disc of radius
+  :data:`OPEN_PX` (specks and the 1-2 px dropout lines along steps do not survive it),
+- at most ``depthless_max_px`` px, and
+- farther than ``rim_px + 2`` px from every blob (a region beside a blob is that blob's rim or
+  its projector shadow, decided by :func:`~wastseg.background._boundary.fill_rim`)
+
+is an object: the opened core, grown back by :data:`OPEN_PX` px within the depth-less pixels,
+becomes a local mask of its own. A single invalid pixel never becomes foreground; the evidence
+is the region's size against a belt that is measurable there. Plane mode has no such record
+(nothing says the table was measurable at a pixel) and never calls this. See docs/algorithm.md,
+"Objects without depth".
+"""
+
+from __future__ import annotations
+
+from typing import Final
+
+import cv2
+import numpy as np
+
+from wastseg.params import BackgroundParams
+
+#: Radius (px) of the opening that separates a region's body from dropout specks and lines.
+OPEN_PX: Final = 2
+_DISC: Final = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * OPEN_PX + 1, 2 * OPEN_PX + 1))
+_K3: Final = np.ones((3, 3), np.uint8)
+
+
+def add_depthless(
+    labels: np.ndarray, n: int, depth: np.ndarray, observed: np.ndarray, p: BackgroundParams
+) -> tuple[np.ndarray, int]:
+    """Add the depth-less objects of the module docstring to a frame's local masks.
+
+    Parameters
+    ----------
+    labels : (H, W) int32 ndarray
+        Local masks 1..``n`` in raster order, 0 = belt.
+    n : int
+        Number of local masks.
+    depth : (H, W) float ndarray
+        The frame's depth in metres, 0 = invalid.
+    observed : (H, W) bool ndarray
+        Pixels where the belt model has a belt (it saw depth there while training).
+    p : BackgroundParams
+        ``depthless_min_px`` (0 = off), ``depthless_max_px`` and ``rim_px`` are read.
+
+    Returns
+    -------
+    labels : (H, W) int32 ndarray
+        The local masks with the new ones, renumbered 1..N in raster order (the input array
+        when nothing was added).
+    n : int
+        Their number.
+    """
+    if p.depthless_min_px <= 0:
+        return labels, n
+    hole = ((depth <= 0) & observed).view(np.uint8)
+    core = cv2.morphologyEx(hole, cv2.MORPH_OPEN, _DISC)
+    if cv2.countNonZero(core) < p.depthless_min_px:
+        return labels, n
+    nc, comp, stats, _ = cv2.connectedComponentsWithStats(core, connectivity=8)
+    reach = p.rim_px + 2
+    h, w = labels.shape
+    out = None
+    for c in range(1, nc):
+        x, y, bw, bh, area = (int(v) for v in stats[c])
+        if area < p.depthless_min_px or area > p.depthless_max_px:
+            continue
+        m = OPEN_PX + reach + 1
+        y0, y1, x0, x1 = max(y - m, 0), min(y + bh + m, h), max(x - m, 0), min(x + bw + m, w)
+        region = (comp[y0:y1, x0:x1] == c).view(np.uint8)
+        hole_c = hole[y0:y1, x0:x1]
+        for _ in range(OPEN_PX):
+            region = cv2.dilate(region, _K3) & hole_c
+        near = cv2.dilate(region, np.ones((2 * reach + 1, 2 * reach + 1), np.uint8)) > 0
+        if (labels[y0:y1, x0:x1][near] != 0).any():
+            continue
+        if out is None:
+            out = labels.copy()
+        n += 1
+        out[y0:y1, x0:x1][region > 0] = n
+    if out is None:
+        return labels, n
+    return _raster_order(out, n), n
+
+
+def _raster_order(labels: np.ndarray, n: int) -> np.ndarray:
+    """Renumber labels 1..n by the raster index of their first pixel."""
+    flat = labels.ravel()
+    nz = np.flatnonzero(flat)
+    ids, first = np.unique(flat[nz], return_index=True)
+    order = ids[np.argsort(nz[first], kind="stable")]
+    lut = np.zeros(n + 1, np.int32)
+    lut[order] = np.arange(1, order.size + 1, dtype=np.int32)
+    return lut[labels]
