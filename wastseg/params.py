@@ -525,6 +525,18 @@ class RefineParams(StageParams):
         unit="deg",
         help="one surface: angle between the two sides' planes along the boundary, at most",
     )
+    wall_max_offset_mm: float = param(
+        4.0,
+        min=0.0,
+        max=50.0,
+        step=0.5,
+        unit="mm",
+        help="side faces: a segment whose points lie, seen from above, within this of its "
+        "neighbour's edge is that neighbour's side (0 = off; beyond the paper)",
+    )
+    wall_max_px: int = param(
+        1500, min=0, max=100000, unit="px", help="side faces: largest segment taken as a side"
+    )
     split_necks: bool = param(
         True,
         help="cut a piece off a segment where its outline pinches along inner edges or "
@@ -753,6 +765,7 @@ PAPER_PRESET: Final[dict[str, Any]] = {
     "relabel.new_body_step_mm": 0.0,
     "refine.keep_piece_px": 0,
     "refine.merge_surfaces": False,
+    "refine.wall_max_offset_mm": 0.0,
     "refine.edge_piece_max_px": 0,
     "refine.split_necks": False,
     "refine.join_occluded": False,

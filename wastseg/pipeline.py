@@ -135,11 +135,15 @@ def _refine(
         return (refine(relabeled, p),)
     crop = (slice(box[0], box[1]), slice(box[2], box[3]))
     support = neck_support(inner[crop], ambiguous[crop]) if p.split_necks else None
-    need_depth = p.join_occluded or p.edge_piece_max_px > 0 or p.merge_surfaces
+    need_depth = (
+        p.join_occluded or p.edge_piece_max_px > 0 or p.merge_surfaces or p.wall_max_offset_mm > 0
+    )
     depth_mm = frame.depth[crop] * MM_PER_M if need_depth else None
     out = np.zeros(relabeled.shape, np.int32)
-    focal = 0.5 * (frame.intrinsics.fx + frame.intrinsics.fy)
-    out[crop] = refine(relabeled[crop], p, support, depth_mm, edges[crop], focal)
+    k = frame.intrinsics
+    focal = 0.5 * (k.fx + k.fy)
+    camera = (k.fx, k.fy, k.cx - box[2], k.cy - box[0])
+    out[crop] = refine(relabeled[crop], p, support, depth_mm, edges[crop], focal, camera)
     return (out,)
 
 

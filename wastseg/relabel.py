@@ -33,6 +33,7 @@ from wastseg.params import RefineParams, RelabelParams
 from wastseg.pieces import split_edge_pieces
 from wastseg.superpixels import Superpixels
 from wastseg.surfaces import merge_surfaces
+from wastseg.walls import merge_walls
 
 #: 4-neighbourhood structuring element.
 CROSS = np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], np.uint8)
@@ -327,9 +328,10 @@ def refine(
     depth_mm: np.ndarray | None = None,
     edges: np.ndarray | None = None,
     focal_px: float | None = None,
+    camera: tuple[float, float, float, float] | None = None,
 ) -> np.ndarray:
     """Give isolated fragments their neighbours' label; split necks and edge pieces; join
-    segments of one surface; make labels consecutive.
+    segments of one surface and side faces to their tops; make labels consecutive.
 
     A fragment is a 4-connected piece of one label that is not the label's largest piece, or
     is smaller than ``min_fragment_px``; it takes the label most common on its outer boundary
@@ -341,10 +343,12 @@ def refine(
     are cut where their outline pinches (:func:`wastseg.necks.split_necks`). Then, with
     ``p.edge_piece_max_px > 0``, ``edges`` and ``depth_mm``, small pieces that depth edges cut
     off a segment's rim or at another height get labels of their own
-    (:func:`wastseg.pieces.split_edge_pieces`). Last, with ``p.merge_surfaces``, ``edges``,
+    (:func:`wastseg.pieces.split_edge_pieces`). Then, with ``p.merge_surfaces``, ``edges``,
     ``depth_mm`` and ``focal_px``, touching segments of one surface are joined
     (:func:`wastseg.surfaces.merge_surfaces`): a piece cut off one segment joins the
-    neighbour it continues.
+    neighbour it continues. Last, with ``p.wall_max_offset_mm > 0``, ``depth_mm`` and
+    ``camera``, a segment that is the side face below its neighbour's edge joins it
+    (:func:`wastseg.walls.merge_walls`).
 
     Parameters
     ----------
@@ -360,6 +364,8 @@ def refine(
         The depth edge map E_m, for one-surface joins and edge pieces; None: neither.
     focal_px : float, optional
         Focal length in pixels, for one-surface joins; None: no joins.
+    camera : (fx, fy, cx, cy), optional
+        Pinhole intrinsics in ``labels``' pixel coordinates, for side faces; None: none.
 
     Returns
     -------
@@ -394,6 +400,8 @@ def refine(
         out = split_edge_pieces(out, edges, depth_mm, p)
     if p.merge_surfaces and edges is not None and depth_mm is not None and focal_px:
         out = merge_surfaces(out, edges, depth_mm, focal_px, p)
+    if p.wall_max_offset_mm > 0 and depth_mm is not None and camera is not None:
+        out = merge_walls(out, depth_mm, camera, p)
     return consecutive(out)
 
 

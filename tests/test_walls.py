@@ -1,0 +1,162 @@
+"""Side faces: a segment whose points lie, seen from above, on its neighbour's edge is the
+neighbour's side and joins it; a neighbour that reaches away from the edge is another object."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from wastseg import pipeline
+from wastseg.background import fit_gmm
+from wastseg.params import Params, RefineParams
+from wastseg.relabel import refine
+from wastseg.types import Frame, Intrinsics
+from wastseg.walls import merge_walls
+
+H, W = 60, 200
+FX = 575.0
+CAMERA = (FX, FX, 0.0, 30.0)  # the optical axis at column 0: sides facing -x are visible
+BELT_MM, TOP_MM = 1200.0, 1140.0
+EDGE_COL = 120  # the top's first column
+P = RefineParams()
+
+
+def _box(side_depth=None) -> tuple[np.ndarray, np.ndarray, slice]:
+    """A 60 mm high top (label 1, cols 120-179) and, left of it, label 2: by default the top's
+    side, every point of which lies at the camera x of the top's edge, from the top's depth
+    down to the belt's."""
+    x_edge = EDGE_COL * TOP_MM / FX
+    first = int(np.ceil(FX * x_edge / BELT_MM))
+    cols = slice(first, EDGE_COL)
+    labels = np.zeros((H, W), np.int32)
+    depth = np.full((H, W), BELT_MM)
+    labels[15:45, EDGE_COL:180] = 1
+    depth[15:45, EDGE_COL:180] = TOP_MM
+    labels[15:45, cols] = 2
+    u = np.arange(cols.start, cols.stop, dtype=np.float64)
+    depth[15:45, cols] = FX * x_edge / u if side_depth is None else side_depth
+    return labels, depth, cols
+
+
+def test_the_geometry_gives_a_side_a_few_pixels_wide() -> None:
+    _, depth, cols = _box()
+    assert 4 <= cols.stop - cols.start <= 8
+    assert (depth[15:45, cols] > TOP_MM).all() and (depth[15:45, cols] <= BELT_MM).all()
+
+
+def test_a_side_below_the_edge_joins_its_top() -> None:
+    labels, depth, _ = _box()
+    out = merge_walls(labels, depth, CAMERA, P)
+    assert np.array_equal(out, (labels > 0).astype(np.int32))
+
+
+def test_a_flat_neighbour_beside_the_top_stays_apart() -> None:
+    """A 20 mm high object beside the top: its points reach ~10 mm beyond the edge."""
+    labels, depth, _ = _box(side_depth=1180.0)
+    assert np.array_equal(merge_walls(labels, depth, CAMERA, P), labels)
+
+
+def test_a_slope_leaning_away_from_the_edge_stays_apart() -> None:
+    """The visible part of a stone under the top's edge: its surface rises towards the top
+    over 20 columns, ~30 mm seen from above."""
+    labels, depth, cols = _box()
+    labels[15:45, 100 : cols.start] = 2
+    depth[15:45, 100:EDGE_COL] = np.linspace(1195.0, 1165.0, EDGE_COL - 100)
+    assert np.array_equal(merge_walls(labels, depth, CAMERA, P), labels)
+
+
+def test_the_offset_threshold_is_honoured() -> None:
+    labels, depth, _ = _box(side_depth=1180.0)
+    wide = dataclasses.replace(P, wall_max_offset_mm=20.0)
+    assert merge_walls(labels, depth, CAMERA, wide).max() == 1
+
+
+@pytest.mark.parametrize(
+    "change", [{"wall_max_offset_mm": 0.0}, {"wall_max_px": 100}], ids=["off", "side too large"]
+)
+def test_off_and_size_limit(change) -> None:
+    labels, depth, _ = _box()
+    out = merge_walls(labels, depth, CAMERA, dataclasses.replace(P, **change))
+    assert np.array_equal(out, labels)
+
+
+def test_a_side_larger_than_its_top_is_not_joined() -> None:
+    labels, depth, _ = _box()
+    labels[15:45, 125:180] = 0  # the top keeps 5 columns: smaller than the side
+    assert np.array_equal(merge_walls(labels, depth, CAMERA, P), labels)
+
+
+def test_a_side_without_depth_is_not_looked_at() -> None:
+    labels, depth, cols = _box()
+    depth[15:45, cols] = 0.0
+    assert np.array_equal(merge_walls(labels, depth, CAMERA, P), labels)
+
+
+def test_off_in_the_paper_preset() -> None:
+    assert Params.preset("paper").refine.wall_max_offset_mm == 0.0
+    assert P.wall_max_offset_mm > 0
+
+
+def test_shapes_must_agree() -> None:
+    labels, depth, _ = _box()
+    with pytest.raises(ValueError, match="shape"):
+        merge_walls(labels, depth[:-1], CAMERA, P)
+
+
+def test_refine_joins_sides_only_with_depth_and_camera() -> None:
+    labels, depth, _ = _box()
+    assert refine(labels, P, depth_mm=depth).max() == 2
+    assert refine(labels, P, depth_mm=depth, camera=CAMERA).max() == 1
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**16), n_labels=st.integers(1, 7), step=st.floats(0.0, 80.0))
+def test_the_result_coarsens_the_input_partition(seed: int, n_labels: int, step: float) -> None:
+    """Whatever the labels and depths: the background is kept, every input segment lies in one
+    output segment, and labels are only ever replaced by smaller ones."""
+    rng = np.random.default_rng(seed)
+    labels = np.zeros((H, W), np.int32)
+    cuts = np.sort(rng.choice(np.arange(62, 178), n_labels - 1, replace=False))
+    for j, (a, b) in enumerate(zip([60, *cuts], [*cuts, 180], strict=True)):
+        labels[15:45, a:b] = j + 1
+    labels[rng.random((H, W)) < 0.02] = 0
+    depth = np.where(labels > 0, TOP_MM + step * rng.random((H, W)), BELT_MM)
+    depth[rng.random((H, W)) < 0.05] = 0.0
+    out = merge_walls(labels, depth, CAMERA, P)
+    assert np.array_equal(out > 0, labels > 0)
+    assert (out <= labels).all()
+    for j in np.unique(labels[labels > 0]):
+        assert np.unique(out[labels == j]).size == 1
+
+
+def test_pipeline_gives_a_brick_its_side_face() -> None:
+    """End to end: a box right of the optical axis shows its left side, 6 px wide, which the
+    depth edges cut off its top; with side faces on the box is one object, off it is two."""
+    h, w = 120, 240
+    k = Intrinsics(FX, FX, 20.0, 60.0, w, h)
+    rng = np.random.default_rng(5)
+    rgb = np.full((h, w, 3), 110, np.uint8)
+    belt = [
+        Frame(rgb, (1.2 + rng.normal(0, 5e-4, (h, w))).astype(np.float32), k, i) for i in range(8)
+    ]
+    model = fit_gmm(belt, Params().background)
+    x_edge = (140 - k.cx) * 1.14 / k.fx  # the top's left edge at column 140
+    u = np.arange(w, dtype=np.float64)
+    top = (u >= 140) & (u < 200)
+    side = (u >= k.cx + k.fx * x_edge / 1.2) & (u < 140)
+    depth = np.full((h, w), 1.2, np.float32)
+    depth[30:90, top] = 1.14
+    depth[30:90, side] = k.fx * x_edge / (u[side] - k.cx)
+    depth += rng.normal(0, 5e-4, depth.shape).astype(np.float32)
+    frame = Frame(rgb, depth, k, 0)
+    on = np.asarray(pipeline.run(frame, model, Params()).layers["labels"])
+    off_params = Params().replace("refine.wall_max_offset_mm", 0.0)
+    off = np.asarray(pipeline.run(frame, model, off_params).layers["labels"])
+    box = (slice(30, 90), slice(130, 200))
+    assert np.unique(on[box][on[box] > 0]).size == 1
+    assert np.unique(off[box][off[box] > 0]).size == 2
+    assert off[60, 137] != off[60, 170]  # the side is the segment the top lost

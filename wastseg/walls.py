@@ -1,0 +1,185 @@
+"""Join a side face to the top it hangs from (beyond the paper; docs/algorithm.md, "Side faces").
+
+A camera above the belt sees the sides of an object that face its optical axis. Such a side is
+steep, so the depth edge map runs along the crease between it and the object's top, and the
+side often comes out as a segment of its own: a strip of 5-15 px along a brick's long edge.
+What sets it apart from another object beside the top is where its points lie: a side is a
+near-vertical surface below the top's edge, so seen from above, on the belt, every one of its
+points lies on that edge. A stone beside a brick, or the visible part of one under a plank,
+extends away from the edge by its own width.
+
+A segment ``s`` of at most ``wall_max_px`` px is joined to the neighbour ``n`` it shares the
+longest boundary with (4-adjacent pairs, at least :data:`MIN_CONTACT_PX`) when ``n`` is at least
+as large and the :data:`QUANTILE` quantile, over ``s``'s pixels with depth, of the horizontal
+distance (camera x, y in mm: the camera looks down at the belt) from each of ``s``'s points to
+the nearest point of ``n`` within :data:`BAND_PX` px of ``s`` is at most
+``wall_max_offset_mm``. Joins are transitive; the decisions use the segments as they are.
+
+Examples
+--------
+>>> import numpy as np
+>>> from wastseg.params import RefineParams
+>>> camera = (575.0, 575.0, 0.0, 20.0)  # fx, fy, cx, cy: the optical axis at x = 0
+>>> depth = np.full((40, 160), 1200.0)  # the belt, 1.2 m away
+>>> labels = np.zeros((40, 160), np.int32)
+>>> labels[10:30, 100:140] = 1; depth[10:30, 100:140] = 1140.0  # a 60 mm high top
+>>> labels[10:30, 95:100] = 2  # its side, facing the axis
+>>> x_edge = 100 * 1140.0 / 575.0  # camera x (mm) of the top's edge
+>>> depth[10:30, 95:100] = 575.0 * x_edge / np.arange(95, 100)  # straight down to the belt
+>>> sorted(np.unique(merge_walls(labels, depth, camera, RefineParams())).tolist())
+[0, 1]
+>>> depth[10:30, 95:100] = 1160.0  # a flat neighbour: it reaches 8 mm beyond the edge
+>>> sorted(np.unique(merge_walls(labels, depth, camera, RefineParams())).tolist())
+[0, 1, 2]
+"""
+
+from __future__ import annotations
+
+from typing import Final
+
+import cv2
+import numpy as np
+from numba import njit
+from scipy.spatial import cKDTree
+
+from wastseg.labels import check_shapes
+from wastseg.params import RefineParams
+
+#: Shortest common boundary (4-adjacent pixel pairs) between a side and its top.
+MIN_CONTACT_PX: Final = 4
+#: Width (px, Chebyshev) of the top's band next to the side whose points the side must lie on.
+BAND_PX: Final = 2
+#: Share of the side's points that must lie within ``wall_max_offset_mm`` of the top's edge.
+QUANTILE: Final = 90.0
+#: Fewest side pixels with depth, and fewest band pixels with depth, for a decision.
+MIN_POINTS: Final = 3
+
+
+def merge_walls(
+    labels: np.ndarray,
+    depth_mm: np.ndarray,
+    camera: tuple[float, float, float, float],
+    p: RefineParams,
+) -> np.ndarray:
+    """Join each segment that is a side face below its neighbour's edge to that neighbour.
+
+    Parameters
+    ----------
+    labels : (H, W) integer ndarray
+        0 = background.
+    depth_mm : (H, W) float ndarray
+        Depth in mm, 0 = unknown.
+    camera : (fx, fy, cx, cy)
+        Pinhole intrinsics in the arrays' pixel coordinates (a crop shifts ``cx``, ``cy``).
+    p : RefineParams
+        ``wall_max_offset_mm`` (0 = off) and ``wall_max_px``.
+
+    Returns
+    -------
+    (H, W) int32 ndarray
+        Each joined group takes its smallest label; other labels are unchanged.
+
+    Raises
+    ------
+    ValueError
+        If the shapes differ.
+    """
+    labels = np.asarray(labels)
+    check_shapes(labels=labels, depth_mm=depth_mm)
+    out = labels.astype(np.int32, copy=True)
+    if p.wall_max_offset_mm <= 0 or p.wall_max_px <= 0 or out.max() < 2:
+        return out
+    z = np.asarray(depth_mm, np.float64)
+    n = int(out.max()) + 1
+    codes = _contacts(out, _count_contacts(out))
+    if codes.size == 0:
+        return out
+    pair, count = np.unique(codes, return_counts=True)
+    side, top = np.divmod(pair, n)
+    area = np.bincount(out.ravel(), minlength=n)
+    # each side's top: the neighbour with the most contacts (the smaller label on a tie)
+    order = np.lexsort((top, -count, side))
+    first = np.flatnonzero(np.r_[True, side[order][1:] != side[order][:-1]])
+    best = order[first]
+    fx, fy, cx, cy = (float(v) for v in camera)
+    parent = np.arange(n)
+
+    def root(x: int) -> int:
+        while parent[x] != x:
+            x = parent[x]
+        return x
+
+    k = np.ones((2 * BAND_PX + 1, 2 * BAND_PX + 1), np.uint8)
+    h, w = out.shape
+    for s, t, c in zip(side[best], top[best], count[best], strict=True):
+        s, t = int(s), int(t)
+        if c < MIN_CONTACT_PX or area[s] > p.wall_max_px or area[t] < area[s]:
+            continue
+        ys, xs = np.nonzero(out == s)
+        y0, y1 = max(int(ys.min()) - BAND_PX, 0), min(int(ys.max()) + BAND_PX + 1, h)
+        x0, x1 = max(int(xs.min()) - BAND_PX, 0), min(int(xs.max()) + BAND_PX + 1, w)
+        lab, zz = out[y0:y1, x0:x1], z[y0:y1, x0:x1]
+        own = lab == s
+        band = (cv2.dilate(own.view(np.uint8), k) > 0) & (lab == t) & (zz > 0)
+        own &= zz > 0
+        if np.count_nonzero(own) < MIN_POINTS or np.count_nonzero(band) < MIN_POINTS:
+            continue
+        dist, _ = cKDTree(_ground(band, zz, fx, fy, cx - x0, cy - y0)).query(
+            _ground(own, zz, fx, fy, cx - x0, cy - y0)
+        )
+        if np.percentile(dist, QUANTILE) > p.wall_max_offset_mm:
+            continue
+        rs, rt = root(s), root(t)
+        if rs != rt:
+            parent[max(rs, rt)] = min(rs, rt)
+    if (parent == np.arange(n)).all():
+        return out
+    lut = np.array([root(x) for x in range(n)], np.int32)
+    return lut[out]
+
+
+def _ground(mask: np.ndarray, z: np.ndarray, fx: float, fy: float, cx: float, cy: float):
+    """(m, 2) camera x, y (mm) of the mask's pixels."""
+    py, px = np.nonzero(mask)
+    d = z[py, px]
+    return np.column_stack([(px - cx) * d / fx, (py - cy) * d / fy])
+
+
+@njit(cache=True, nogil=True)
+def _count_contacts(labels):
+    h, w = labels.shape
+    m = 0
+    for y in range(h):
+        for x in range(w):
+            a = labels[y, x]
+            if a == 0:
+                continue
+            if x + 1 < w and labels[y, x + 1] != a and labels[y, x + 1] != 0:
+                m += 2
+            if y + 1 < h and labels[y + 1, x] != a and labels[y + 1, x] != 0:
+                m += 2
+    return m
+
+
+@njit(cache=True, nogil=True)
+def _contacts(labels, m):
+    """Both orientations ``a * n + b`` of every pair of 4-adjacent pixels of two segments."""
+    h, w = labels.shape
+    n = np.int64(labels.max()) + 1
+    out = np.empty(m, np.int64)
+    k = 0
+    for y in range(h):
+        for x in range(w):
+            a = np.int64(labels[y, x])
+            if a == 0:
+                continue
+            for dy, dx in ((0, 1), (1, 0)):
+                if y + dy >= h or x + dx >= w:
+                    continue
+                b = np.int64(labels[y + dy, x + dx])
+                if b == 0 or b == a:
+                    continue
+                out[k] = a * n + b
+                out[k + 1] = b * n + a
+                k += 2
+    return out
