@@ -15,7 +15,7 @@ from wastseg.background import fit_gmm
 from wastseg.params import Params, RefineParams
 from wastseg.relabel import refine
 from wastseg.types import Frame, Intrinsics
-from wastseg.walls import merge_walls
+from wastseg.walls import _far_count, merge_walls
 
 H, W = 60, 200
 FX = 575.0
@@ -160,3 +160,20 @@ def test_pipeline_gives_a_brick_its_side_face() -> None:
     assert np.unique(on[box][on[box] > 0]).size == 1
     assert np.unique(off[box][off[box] > 0]).size == 2
     assert off[60, 137] != off[60, 170]  # the side is the segment the top lost
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    seed=st.integers(0, 2**16),
+    m=st.integers(1, 60),
+    k=st.integers(1, 40),
+    tol=st.floats(0.5, 20.0),
+)
+def test_the_far_count_is_exact(seed: int, m: int, k: int, tol: float) -> None:
+    """The grid search counts the points farther than tol from every edge point exactly as
+    the all-pairs distances do."""
+    rng = np.random.default_rng(seed)
+    points = rng.uniform(-30, 30, (m, 2))
+    edge = rng.uniform(-20, 20, (k, 2))
+    dist = np.sqrt(((points[:, None, :] - edge[None, :, :]) ** 2).sum(-1)).min(1)
+    assert _far_count(points, edge, tol) == int((dist > tol).sum())

@@ -10,10 +10,10 @@ extends away from the edge by its own width.
 
 A segment ``s`` of at most ``wall_max_px`` px is joined to the neighbour ``n`` it shares the
 longest boundary with (4-adjacent pairs, at least :data:`MIN_CONTACT_PX`) when ``n`` is at least
-as large and the :data:`QUANTILE` quantile, over ``s``'s pixels with depth, of the horizontal
-distance (camera x, y in mm: the camera looks down at the belt) from each of ``s``'s points to
-the nearest point of ``n`` within :data:`BAND_PX` px of ``s`` is at most
-``wall_max_offset_mm``. Joins are transitive; the decisions use the segments as they are.
+as large and at least :data:`SHARE` of ``s``'s pixels with depth lie, seen from above (camera
+x, y in mm: the camera looks down at the belt), within ``wall_max_offset_mm`` of the nearest
+pixel of ``n`` within :data:`BAND_PX` px of ``s``. Joins are transitive; the decisions use the
+segments as they are.
 
 Examples
 --------
@@ -40,9 +40,8 @@ from typing import Final
 import cv2
 import numpy as np
 from numba import njit
-from scipy.spatial import cKDTree
 
-from wastseg.labels import check_shapes
+from wastseg.labels import check_shapes, label_stats
 from wastseg.params import RefineParams
 
 #: Shortest common boundary (4-adjacent pixel pairs) between a side and its top.
@@ -50,7 +49,7 @@ MIN_CONTACT_PX: Final = 4
 #: Width (px, Chebyshev) of the top's band next to the side whose points the side must lie on.
 BAND_PX: Final = 2
 #: Share of the side's points that must lie within ``wall_max_offset_mm`` of the top's edge.
-QUANTILE: Final = 90.0
+SHARE: Final = 0.9
 #: Fewest side pixels with depth, and fewest band pixels with depth, for a decision.
 MIN_POINTS: Final = 3
 
@@ -89,18 +88,21 @@ def merge_walls(
     out = labels.astype(np.int32, copy=True)
     if p.wall_max_offset_mm <= 0 or p.wall_max_px <= 0 or out.max() < 2:
         return out
-    z = np.asarray(depth_mm, np.float64)
+    z = np.asarray(depth_mm)
     n = int(out.max()) + 1
     codes = _contacts(out, _count_contacts(out))
     if codes.size == 0:
         return out
     pair, count = np.unique(codes, return_counts=True)
     side, top = np.divmod(pair, n)
-    area = np.bincount(out.ravel(), minlength=n)
+    boxes, moments = label_stats(out)
+    area = moments[:, 0]
     # each side's top: the neighbour with the most contacts (the smaller label on a tie)
     order = np.lexsort((top, -count, side))
     first = np.flatnonzero(np.r_[True, side[order][1:] != side[order][:-1]])
     best = order[first]
+    keep = (count[best] >= MIN_CONTACT_PX) & (area[side[best]] <= p.wall_max_px)
+    best = best[keep & (area[top[best]] >= area[side[best]])]
     fx, fy, cx, cy = (float(v) for v in camera)
     parent = np.arange(n)
 
@@ -111,38 +113,82 @@ def merge_walls(
 
     k = np.ones((2 * BAND_PX + 1, 2 * BAND_PX + 1), np.uint8)
     h, w = out.shape
-    for s, t, c in zip(side[best], top[best], count[best], strict=True):
-        s, t = int(s), int(t)
-        if c < MIN_CONTACT_PX or area[s] > p.wall_max_px or area[t] < area[s]:
-            continue
-        ys, xs = np.nonzero(out == s)
-        y0, y1 = max(int(ys.min()) - BAND_PX, 0), min(int(ys.max()) + BAND_PX + 1, h)
-        x0, x1 = max(int(xs.min()) - BAND_PX, 0), min(int(xs.max()) + BAND_PX + 1, w)
+    for s, t in zip(side[best].tolist(), top[best].tolist(), strict=True):
+        y0, y1, x0, x1 = boxes[s].tolist()
+        y0, y1 = max(y0 - BAND_PX, 0), min(y1 + BAND_PX, h)
+        x0, x1 = max(x0 - BAND_PX, 0), min(x1 + BAND_PX, w)
         lab, zz = out[y0:y1, x0:x1], z[y0:y1, x0:x1]
         own = lab == s
         band = (cv2.dilate(own.view(np.uint8), k) > 0) & (lab == t) & (zz > 0)
         own &= zz > 0
         if np.count_nonzero(own) < MIN_POINTS or np.count_nonzero(band) < MIN_POINTS:
             continue
-        dist, _ = cKDTree(_ground(band, zz, fx, fy, cx - x0, cy - y0)).query(
-            _ground(own, zz, fx, fy, cx - x0, cy - y0)
-        )
-        if np.percentile(dist, QUANTILE) > p.wall_max_offset_mm:
+        points = _ground(own, zz, fx, fy, cx - x0, cy - y0)
+        edge = _ground(band, zz, fx, fy, cx - x0, cy - y0)
+        if _far_count(points, edge, p.wall_max_offset_mm) > (1.0 - SHARE) * len(points):
             continue
         rs, rt = root(s), root(t)
         if rs != rt:
             parent[max(rs, rt)] = min(rs, rt)
-    if (parent == np.arange(n)).all():
-        return out
-    lut = np.array([root(x) for x in range(n)], np.int32)
-    return lut[out]
+    for s in np.flatnonzero(parent != np.arange(n)).tolist():
+        y0, y1, x0, x1 = boxes[s].tolist()
+        crop = out[y0:y1, x0:x1]
+        crop[crop == s] = root(s)
+    return out
 
 
 def _ground(mask: np.ndarray, z: np.ndarray, fx: float, fy: float, cx: float, cy: float):
     """(m, 2) camera x, y (mm) of the mask's pixels."""
     py, px = np.nonzero(mask)
-    d = z[py, px]
+    d = z[py, px].astype(np.float64)
     return np.column_stack([(px - cx) * d / fx, (py - cy) * d / fy])
+
+
+@njit(cache=True, nogil=True)
+def _far_count(points, edge, tol):
+    """How many of ``points`` (m, 2) lie farther than ``tol`` from every row of ``edge``
+    (k, 2): exact, by a grid of ``tol``-sized cells over ``edge`` (a point's neighbours within
+    ``tol`` lie in its own cell and the 8 around it)."""
+    x0, y0 = edge[:, 0].min(), edge[:, 1].min()
+    gx = int((edge[:, 0].max() - x0) / tol) + 1
+    gy = int((edge[:, 1].max() - y0) / tol) + 1
+    cell = np.empty(edge.shape[0], np.int64)
+    start = np.zeros(gx * gy + 1, np.int64)
+    for i in range(edge.shape[0]):
+        c = int((edge[i, 1] - y0) / tol) * gx + int((edge[i, 0] - x0) / tol)
+        cell[i] = c
+        start[c + 1] += 1
+    for c in range(gx * gy):
+        start[c + 1] += start[c]
+    order = np.empty(edge.shape[0], np.int64)
+    fill = start[:-1].copy()
+    for i in range(edge.shape[0]):
+        order[fill[cell[i]]] = i
+        fill[cell[i]] += 1
+    tol2 = tol * tol
+    far = 0
+    for j in range(points.shape[0]):
+        px, py = points[j, 0], points[j, 1]
+        cxf, cyf = (px - x0) / tol, (py - y0) / tol
+        near = False
+        if -1.0 <= cxf < gx + 1.0 and -1.0 <= cyf < gy + 1.0:
+            ci, cj = int(np.floor(cxf)), int(np.floor(cyf))
+            for yy in range(max(cj - 1, 0), min(cj + 2, gy)):
+                for xx in range(max(ci - 1, 0), min(ci + 2, gx)):
+                    c = yy * gx + xx
+                    for k in range(start[c], start[c + 1]):
+                        e = order[k]
+                        dx, dy = edge[e, 0] - px, edge[e, 1] - py
+                        if dx * dx + dy * dy <= tol2:
+                            near = True
+                            break
+                    if near:
+                        break
+                if near:
+                    break
+        if not near:
+            far += 1
+    return far
 
 
 @njit(cache=True, nogil=True)
