@@ -27,6 +27,7 @@ from typing import Final
 import cv2
 import numpy as np
 
+from wastseg.labels import label_stats
 from wastseg.params import BackgroundParams
 
 #: Radius (px) of the opening that separates a region's body from dropout specks and lines.
@@ -67,27 +68,32 @@ def add_depthless(
     core = cv2.morphologyEx(hole, cv2.MORPH_OPEN, _DISC)
     if cv2.countNonZero(core) < p.depthless_min_px:
         return labels, n
-    nc, comp, stats, _ = cv2.connectedComponentsWithStats(core, connectivity=8)
     reach = p.rim_px + 2
+    m = OPEN_PX + reach + 1  # how far a region's tests look beyond its core
     h, w = labels.shape
+    # labelled within the cores' box (grown by m); without stats OpenCV's labelling is ~7x
+    # faster, and the cores' boxes and sizes come from one pass over runs instead
+    bx, by, bw, bh = cv2.boundingRect(core)
+    y0, y1, x0, x1 = max(by - m, 0), min(by + bh + m, h), max(bx - m, 0), min(bx + bw + m, w)
+    nc, comp = cv2.connectedComponents(core[y0:y1, x0:x1], connectivity=8, ltype=cv2.CV_32S)
+    boxes, moments = label_stats(comp)
+    hole_b, labels_b = hole[y0:y1, x0:x1], labels[y0:y1, x0:x1]
     out = None
     for c in range(1, nc):
-        x, y, bw, bh, area = (int(v) for v in stats[c])
-        if area < p.depthless_min_px or area > p.depthless_max_px:
+        if not p.depthless_min_px <= moments[c, 0] <= p.depthless_max_px:
             continue
-        m = OPEN_PX + reach + 1
-        y0, y1, x0, x1 = max(y - m, 0), min(y + bh + m, h), max(x - m, 0), min(x + bw + m, w)
-        region = (comp[y0:y1, x0:x1] == c).view(np.uint8)
-        hole_c = hole[y0:y1, x0:x1]
+        r0, r1, c0, c1 = boxes[c].tolist()
+        box = (slice(max(r0 - m, 0), r1 + m), slice(max(c0 - m, 0), c1 + m))
+        region = (comp[box] == c).view(np.uint8)
         for _ in range(OPEN_PX):
-            region = cv2.dilate(region, _K3) & hole_c
+            region = cv2.dilate(region, _K3) & hole_b[box]
         near = cv2.dilate(region, np.ones((2 * reach + 1, 2 * reach + 1), np.uint8)) > 0
-        if (labels[y0:y1, x0:x1][near] != 0).any():
+        if (labels_b[box][near] != 0).any():
             continue
         if out is None:
             out = labels.copy()
         n += 1
-        out[y0:y1, x0:x1][region > 0] = n
+        out[y0:y1, x0:x1][box][region > 0] = n
     if out is None:
         return labels, n
     return _raster_order(out, n), n
