@@ -90,19 +90,20 @@ def merge_walls(
         return out
     z = np.asarray(depth_mm)
     n = int(out.max()) + 1
-    codes = _contacts(out, _count_contacts(out))
-    if codes.size == 0:
-        return out
-    pair, count = np.unique(codes, return_counts=True)
-    side, top = np.divmod(pair, n)
     boxes, moments = label_stats(out)
     area = moments[:, 0]
-    # each side's top: the neighbour with the most contacts (the smaller label on a tie)
-    order = np.lexsort((top, -count, side))
-    first = np.flatnonzero(np.r_[True, side[order][1:] != side[order][:-1]])
-    best = order[first]
-    keep = (count[best] >= MIN_CONTACT_PX) & (area[side[best]] <= p.wall_max_px)
-    best = best[keep & (area[top[best]] >= area[side[best]])]
+    small = (area > 0) & (area <= p.wall_max_px)
+    small[0] = False
+    if not small.any():
+        return out
+    sides = np.flatnonzero(small)
+    row = np.full(n, -1, np.int64)
+    row[sides] = np.arange(sides.size)
+    contacts = _contact_counts(out, row, sides.size)
+    # each side's top: the neighbour with the most contacts (argmax: the smaller label on a tie)
+    tops = contacts.argmax(axis=1)
+    most = contacts[np.arange(sides.size), tops]
+    keep = (most >= MIN_CONTACT_PX) & (area[tops] >= area[sides])
     fx, fy, cx, cy = (float(v) for v in camera)
     parent = np.arange(n)
 
@@ -113,7 +114,7 @@ def merge_walls(
 
     k = np.ones((2 * BAND_PX + 1, 2 * BAND_PX + 1), np.uint8)
     h, w = out.shape
-    for s, t in zip(side[best].tolist(), top[best].tolist(), strict=True):
+    for s, t in zip(sides[keep].tolist(), tops[keep].tolist(), strict=True):
         y0, y1, x0, x1 = boxes[s].tolist()
         y0, y1 = max(y0 - BAND_PX, 0), min(y1 + BAND_PX, h)
         x0, x1 = max(x0 - BAND_PX, 0), min(x1 + BAND_PX, w)
@@ -192,40 +193,24 @@ def _far_count(points, edge, tol):
 
 
 @njit(cache=True, nogil=True)
-def _count_contacts(labels):
+def _contact_counts(labels, row, k):
+    """(k, n) counts of 4-adjacent pixel pairs between each candidate side (``row[label]`` >=
+    0) and every other segment."""
     h, w = labels.shape
-    m = 0
+    out = np.zeros((k, row.size), np.int32)
     for y in range(h):
         for x in range(w):
             a = labels[y, x]
             if a == 0:
                 continue
-            if x + 1 < w and labels[y, x + 1] != a and labels[y, x + 1] != 0:
-                m += 2
-            if y + 1 < h and labels[y + 1, x] != a and labels[y + 1, x] != 0:
-                m += 2
-    return m
-
-
-@njit(cache=True, nogil=True)
-def _contacts(labels, m):
-    """Both orientations ``a * n + b`` of every pair of 4-adjacent pixels of two segments."""
-    h, w = labels.shape
-    n = np.int64(labels.max()) + 1
-    out = np.empty(m, np.int64)
-    k = 0
-    for y in range(h):
-        for x in range(w):
-            a = np.int64(labels[y, x])
-            if a == 0:
-                continue
             for dy, dx in ((0, 1), (1, 0)):
                 if y + dy >= h or x + dx >= w:
                     continue
-                b = np.int64(labels[y + dy, x + dx])
+                b = labels[y + dy, x + dx]
                 if b == 0 or b == a:
                     continue
-                out[k] = a * n + b
-                out[k + 1] = b * n + a
-                k += 2
+                if row[a] >= 0:
+                    out[row[a], b] += 1
+                if row[b] >= 0:
+                    out[row[b], a] += 1
     return out
