@@ -26,9 +26,13 @@ def presets(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, Path]
     d = tmp_path_factory.mktemp("presets")
     good = Params.preset("default").save(d / "a.toml")
     same = Params.preset("default").save(d / "a2.toml")
-    # every object is smaller than 20000 px and raised parts are not kept: the foreground's
-    # local masks are all dropped
-    broken = {"background.min_area_px": 20000, "background.min_raised_area_px": 0}
+    # every object is smaller than 20000 px, raised parts and depth-less objects are not
+    # kept: the foreground's local masks are all dropped
+    broken = {
+        "background.min_area_px": 20000,
+        "background.min_raised_area_px": 0,
+        "background.depthless_min_px": 0,
+    }
     bad = Params.preset("default").update(broken).save(d / "bad.toml")
     return Path(good), Path(same), Path(bad)
 
