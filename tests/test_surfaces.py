@@ -56,6 +56,20 @@ def test_an_edge_share_under_the_limit_still_joins() -> None:
     assert np.unique(merge_surfaces(labels, edges, depth, FOCAL, P)[labels > 0]).size == 1
 
 
+def test_edges_where_the_boundary_meets_the_outline_do_not_count() -> None:
+    """A plank 8 px wide cut across: the outline's depth edges at the cut's two ends touch 4
+    of its 8 pairs (0.5 > 0.4), but those are junction pairs; its inner pairs cross no edge."""
+    labels = np.zeros((H, W), np.int32)
+    labels[20:28, 10:45] = 1
+    labels[20:28, 45:80] = 2
+    depth = np.where(labels > 0, 1150.0, BELT_MM)
+    edges = np.zeros((H, W), bool)
+    edges[[20, 27], 45] = True  # dilated by one pixel: rows 20, 21, 26 and 27
+    assert np.unique(merge_surfaces(labels, edges, depth, FOCAL, P)[labels > 0]).size == 1
+    edges[23, 45] = True  # inside: 3 of the 4 inner pairs touch it, a real edge between them
+    assert np.array_equal(merge_surfaces(labels, edges, depth, FOCAL, P), labels)
+
+
 def test_a_step_keeps_them_apart() -> None:
     labels, edges, depth = _halves()
     depth[labels == 2] -= P.merge_max_step_mm + 3.0  # a second, higher object

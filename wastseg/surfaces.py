@@ -10,7 +10,10 @@ touch meet at a depth step or a crease, and the depth edge map E_m runs along it
 Two segments are joined when their common boundary (pairs of 4-adjacent pixels, one of each)
 is at least :data:`MIN_BOUNDARY_PX` long and
 
-- at most ``merge_max_edge_share`` of its pairs touch E_m (dilated by one pixel),
+- at most ``merge_max_edge_share`` of its pairs touch E_m (dilated by one pixel), counting
+  only the pairs farther than :data:`JUNCTION_PX` from the background and from every third
+  segment when there are :data:`MIN_STEP_PAIRS` of them (where the boundary meets the object's
+  outline or another object, the edges there are theirs),
 - the median depth step across it, over the pairs with depth on both sides, is at most
   ``merge_max_step_mm``, and
 - the least-squares planes of the two segments' pixels within :data:`BAND_PX` of it (in
@@ -53,6 +56,9 @@ MIN_STEP_PAIRS = 4
 BAND_PX = 5
 #: Fewest pixels with depth on each side for a plane.
 MIN_PLANE_PX = 10
+#: Pairs within this many px (Chebyshev) of the background or a third segment are junction
+#: pairs, left out of the edge share.
+JUNCTION_PX = 2
 
 
 def merge_surfaces(
@@ -99,10 +105,16 @@ def merge_surfaces(
     pairs = _boundary_pairs(out, np.ascontiguousarray(edges, bool), z)
     if pairs is None:
         return out
-    code, on_edge, za, zb, ys, xs = pairs
+    code, on_edge, junction, za, zb, ys, xs = pairs
     n = int(out.max()) + 1
     groups, inverse, counts = np.unique(code, return_inverse=True, return_counts=True)
-    share = np.bincount(inverse, on_edge, len(groups)) / counts
+    inner = ~junction
+    n_inner = np.bincount(inverse, inner, len(groups))
+    share = np.where(
+        n_inner >= MIN_STEP_PAIRS,
+        np.bincount(inverse, on_edge & inner, len(groups)) / np.maximum(n_inner, 1),
+        np.bincount(inverse, on_edge, len(groups)) / counts,
+    )
     order = np.argsort(inverse, kind="stable")
     starts = np.concatenate([[0], np.cumsum(counts)])
     parent = np.arange(n)
@@ -137,17 +149,20 @@ def _boundary_pairs(
     labels: np.ndarray, edges: np.ndarray, z: np.ndarray
 ) -> tuple[np.ndarray, ...] | None:
     """Every pair of 4-adjacent pixels of two different segments: the pair's code
-    ``min * n + max``, whether it touches an edge (3x3 round either pixel), both depths and
-    the first pixel's y, x (horizontal pairs first, then vertical, each in raster order)."""
+    ``min * n + max``, whether it touches an edge (3x3 round either pixel), whether it is a
+    junction pair (a label other than the two within JUNCTION_PX of its first pixel), both
+    depths and the first pixel's y, x (horizontal pairs first, then vertical, each in raster
+    order)."""
     m = _count_pairs(labels)
     if m == 0:
         return None
     code = np.empty(m, np.int64)
     on_edge = np.empty(m, np.bool_)
+    junction = np.empty(m, np.bool_)
     za, zb = np.empty(m, z.dtype), np.empty(m, z.dtype)
     ys, xs = np.empty(m, np.int64), np.empty(m, np.int64)
-    _fill_pairs(labels, edges, z, code, on_edge, za, zb, ys, xs)
-    return code, on_edge, za, zb, ys, xs
+    _fill_pairs(labels, edges, z, code, on_edge, junction, za, zb, ys, xs, JUNCTION_PX)
+    return code, on_edge, junction, za, zb, ys, xs
 
 
 @njit(cache=True, nogil=True)
@@ -177,7 +192,20 @@ def _near_edge(edges, y, x):
 
 
 @njit(cache=True, nogil=True)
-def _fill_pairs(labels, edges, z, code, on_edge, za, zb, ys, xs):
+def _third_near(labels, y, x, a, b, r):
+    """Whether a label other than ``a`` and ``b`` (the background included) lies within ``r``
+    px (Chebyshev) of (y, x)."""
+    h, w = labels.shape
+    for yy in range(max(y - r, 0), min(y + r + 1, h)):
+        for xx in range(max(x - r, 0), min(x + r + 1, w)):
+            v = labels[yy, xx]
+            if v != a and v != b:
+                return True
+    return False
+
+
+@njit(cache=True, nogil=True)
+def _fill_pairs(labels, edges, z, code, on_edge, junction, za, zb, ys, xs, r):
     h, w = labels.shape
     n = np.int64(labels.max()) + 1
     k = 0
@@ -190,6 +218,7 @@ def _fill_pairs(labels, edges, z, code, on_edge, za, zb, ys, xs):
                     continue
                 code[k] = min(a, b) * n + max(a, b)
                 on_edge[k] = _near_edge(edges, y, x) or _near_edge(edges, y + dy, x + dx)
+                junction[k] = _third_near(labels, y, x, a, b, r)
                 za[k] = z[y, x]
                 zb[k] = z[y + dy, x + dx]
                 ys[k] = y
