@@ -6,6 +6,44 @@ import numpy as np
 from numba import njit
 
 
+class Joins:
+    """Transitive joins of labels 0..n-1; every group is named by its smallest label.
+
+    Examples
+    --------
+    >>> j = Joins(5)
+    >>> j.join(3, 1); j.join(4, 3)
+    >>> j.root(4), j.joined().tolist()
+    (1, [3, 4])
+    >>> j.lut().tolist()
+    [0, 1, 2, 1, 1]
+    """
+
+    def __init__(self, n: int) -> None:
+        self._parent = np.arange(n)
+
+    def root(self, x: int) -> int:
+        """The smallest label of ``x``'s group."""
+        parent = self._parent
+        while parent[x] != x:
+            x = int(parent[x])
+        return x
+
+    def join(self, a: int, b: int) -> None:
+        """Put ``a`` and ``b`` in one group."""
+        ra, rb = self.root(a), self.root(b)
+        if ra != rb:
+            self._parent[max(ra, rb)] = min(ra, rb)
+
+    def joined(self) -> np.ndarray:
+        """Labels that have joined a smaller one (their group's root is another label)."""
+        return np.flatnonzero(self._parent != np.arange(self._parent.size))
+
+    def lut(self) -> np.ndarray:
+        """(n,) int32: each label's root."""
+        return np.array([self.root(x) for x in range(self._parent.size)], np.int32)
+
+
 def relabel_consecutive(labels: np.ndarray) -> np.ndarray:
     """Map the non-zero ids of ``labels`` to 1..N, keeping their order; 0 stays 0.
 

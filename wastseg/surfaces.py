@@ -45,7 +45,7 @@ import cv2
 import numpy as np
 from numba import njit
 
-from wastseg.labels import check_shapes
+from wastseg.labels import Joins, check_shapes
 from wastseg.params import RefineParams
 
 #: Shortest common boundary (4-adjacent pixel pairs) that is looked at.
@@ -117,13 +117,7 @@ def merge_surfaces(
     )
     order = np.argsort(inverse, kind="stable")
     starts = np.concatenate([[0], np.cumsum(counts)])
-    parent = np.arange(n)
-
-    def root(x: int) -> int:
-        while parent[x] != x:
-            x = parent[x]
-        return x
-
+    joins = Joins(n)
     for g in np.flatnonzero((counts >= MIN_BOUNDARY_PX) & (share <= p.merge_max_edge_share)):
         idx = order[starts[g] : starts[g + 1]]
         a, b = za[idx], zb[idx]
@@ -136,13 +130,10 @@ def merge_surfaces(
         angle = _crease_deg(out, z, ys[idx], xs[idx], u, v, focal_px / np.median(a[ok]))
         if angle is None or angle > p.merge_max_angle_deg:
             continue
-        ru, rv = root(u), root(v)
-        if ru != rv:
-            parent[max(ru, rv)] = min(ru, rv)
-    if (parent == np.arange(n)).all():
+        joins.join(u, v)
+    if joins.joined().size == 0:
         return out
-    lut = np.array([root(x) for x in range(n)], np.int32)
-    return lut[out]
+    return joins.lut()[out]
 
 
 def _boundary_pairs(

@@ -41,7 +41,7 @@ import cv2
 import numpy as np
 from numba import njit
 
-from wastseg.labels import check_shapes, label_stats
+from wastseg.labels import Joins, check_shapes, label_stats
 from wastseg.params import RefineParams
 
 #: Shortest common boundary (4-adjacent pixel pairs) between a side and its top.
@@ -105,13 +105,7 @@ def merge_walls(
     most = contacts[np.arange(sides.size), tops]
     keep = (most >= MIN_CONTACT_PX) & (area[tops] >= area[sides])
     fx, fy, cx, cy = (float(v) for v in camera)
-    parent = np.arange(n)
-
-    def root(x: int) -> int:
-        while parent[x] != x:
-            x = parent[x]
-        return x
-
+    joins = Joins(n)
     k = np.ones((2 * BAND_PX + 1, 2 * BAND_PX + 1), np.uint8)
     h, w = out.shape
     for s, t in zip(sides[keep].tolist(), tops[keep].tolist(), strict=True):
@@ -128,13 +122,11 @@ def merge_walls(
         edge = _ground(band, zz, fx, fy, cx - x0, cy - y0)
         if _far_count(points, edge, p.wall_max_offset_mm) > (1.0 - SHARE) * len(points):
             continue
-        rs, rt = root(s), root(t)
-        if rs != rt:
-            parent[max(rs, rt)] = min(rs, rt)
-    for s in np.flatnonzero(parent != np.arange(n)).tolist():
+        joins.join(s, t)
+    for s in joins.joined().tolist():
         y0, y1, x0, x1 = boxes[s].tolist()
         crop = out[y0:y1, x0:x1]
-        crop[crop == s] = root(s)
+        crop[crop == s] = joins.root(s)
     return out
 
 
