@@ -27,7 +27,7 @@ from typing import Final
 import cv2
 import numpy as np
 
-from wastseg.labels import label_stats
+from wastseg.labels import consecutive, label_stats
 from wastseg.params import BackgroundParams
 
 #: Radius (px) of the opening that separates a region's body from dropout specks and lines.
@@ -96,15 +96,4 @@ def add_depthless(
         out[y0:y1, x0:x1][box][region > 0] = n
     if out is None:
         return labels, n
-    return _raster_order(out, n), n
-
-
-def _raster_order(labels: np.ndarray, n: int) -> np.ndarray:
-    """Renumber labels 1..n by the raster index of their first pixel."""
-    flat = labels.ravel()
-    nz = np.flatnonzero(flat)
-    ids, first = np.unique(flat[nz], return_index=True)
-    order = ids[np.argsort(nz[first], kind="stable")]
-    lut = np.zeros(n + 1, np.int32)
-    lut[order] = np.arange(1, order.size + 1, dtype=np.int32)
-    return lut[labels]
+    return consecutive(out), n
