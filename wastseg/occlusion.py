@@ -27,7 +27,7 @@ from typing import Final
 
 import numpy as np
 
-from wastseg.labels import label_stats
+from wastseg.labels import Joins, label_stats
 from wastseg.params import RefineParams
 
 #: Narrower part's width at least this share of the wider one's.
@@ -106,23 +106,11 @@ def join_occluded(labels: np.ndarray, depth_mm: np.ndarray, p: RefineParams) -> 
                     best[u] = (gap, v)
     if not best:
         return out
-    parent = {pt.label: pt.label for pt in parts}
-
-    def find(x: int) -> int:
-        while parent[x] != x:
-            parent[x] = parent[parent[x]]
-            x = parent[x]
-        return x
-
+    joins = Joins(int(out.max()) + 1)
     for u, (_, v) in best.items():
         if best.get(v, (0.0, -1))[1] == u:  # mutual closest partners
-            ru, rv = find(u), find(v)
-            if ru != rv:
-                parent[max(ru, rv)] = min(ru, rv)
-    lut = np.arange(int(out.max()) + 1, dtype=np.int32)
-    for lab in parent:
-        lut[lab] = find(lab)
-    return lut[out]
+            joins.join(u, v)
+    return joins.lut()[out]
 
 
 def _parts(labels: np.ndarray, depth_mm: np.ndarray, min_px: int) -> list[_Part]:
