@@ -134,6 +134,9 @@ class Worker:
         self._stop = threading.Event()
         self._cond = threading.Condition()
         self._done_version = -1
+        #: True while the worker steps a job and publishes its progress: a job can finish
+        #: (and drop out of the queue) before its final state reaches the panels.
+        self._in_job = False
         self.picks: list[tuple[int, int] | None] = []
         self._last_view: View | None = None
         self._last_version = -1
@@ -167,7 +170,12 @@ class Worker:
         """Block until no job is left and the current state is rendered."""
         end = time.monotonic() + timeout
         while time.monotonic() < end:
-            if self.state.current_job() is None and self.wait_rendered(timeout=0.05):
+            if (
+                self.state.current_job() is None
+                and not self._in_job
+                and self.wait_rendered(timeout=0.05)
+                and not self._in_job
+            ):
                 return True
             time.sleep(0.02)
         return False
@@ -211,10 +219,14 @@ class Worker:
             self._cond.notify_all()
         job = st.current_job()
         if job is not None and not self._wake.is_set():
-            job.on_progress = self.publisher.publish_job
-            job.step()
-            if job.done or job.cancelled:
-                self.publisher.publish_job(job)
+            self._in_job = True
+            try:
+                job.on_progress = self.publisher.publish_job
+                job.step()
+                if job.done or job.cancelled:
+                    self.publisher.publish_job(job)
+            finally:
+                self._in_job = False
 
     def _render(self, version: int, view: View) -> None:
         st = self.state

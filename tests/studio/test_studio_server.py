@@ -377,6 +377,23 @@ def test_apply_to_all_frames_with_progress_and_summary(fresh) -> None:
     assert not app.metrics.progress.visible
 
 
+def test_wait_idle_waits_for_the_finished_job_to_reach_the_panel(fresh, monkeypatch) -> None:
+    # A job drops out of the queue the moment it finishes; its final state is published just
+    # after. A slow panel update makes that window wide: idle must mean "published" too.
+    app = fresh
+    show = app.metrics.show_job
+
+    def slow_show(job) -> None:
+        if job.done:
+            time.sleep(0.5)
+        show(job)
+
+    monkeypatch.setattr(app.metrics, "show_job", slow_show)
+    press(app.metrics.apply)
+    assert app.worker.wait_idle(120)
+    assert "All frames (done): 4 / 4" in app.metrics.summary.content
+
+
 def test_learn_save_and_load_the_belt_model(fresh, workdir) -> None:
     app = fresh
     v = app.state.view().model_version
