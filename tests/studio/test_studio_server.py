@@ -287,16 +287,18 @@ def test_colourings_boxes_grasps_and_point_size(fresh) -> None:
 def test_newest_request_wins_and_stale_views_are_never_rendered(fresh) -> None:
     app = fresh
     release = threading.Event()
+    entered = threading.Event()
 
     class Block(Job):
         kind = "block"
 
         def step(self) -> None:
+            entered.set()
             release.wait(30)
             self.done = True
 
     app.state.submit(Block(1, "block"))
-    time.sleep(0.3)  # the worker is now inside the job
+    assert entered.wait(30)  # the worker is now inside the job
     n = len(app.worker.history)
     for i in (8, 10, 11, 8, 10):
         app.nav.frame.value = i
