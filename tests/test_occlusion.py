@@ -1,4 +1,6 @@
-"""Two visible parts of a plank that a brick lies across become one object; look-alikes don't."""
+"""Two visible parts of an object that another lies across become one object; look-alikes
+don't. ``join_occluded`` is the collinear rule for planks, ``join_hidden`` the shape-free one
+(the pieces' convex hull) for any convex object."""
 
 from __future__ import annotations
 
@@ -6,11 +8,17 @@ import dataclasses
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from wastseg.occlusion import join_occluded
-from wastseg.params import RefineParams
+from wastseg import pipeline
+from wastseg.background import fit_gmm
+from wastseg.occlusion import join_hidden, join_occluded
+from wastseg.params import Params, RefineParams
+from wastseg.types import Frame, Intrinsics
 
 H, W = 100, 200
+FX = 575.0
 BELT_MM = 1200.0
 P = RefineParams()
 
@@ -85,4 +93,145 @@ def test_refine_joins_only_with_depth_and_when_switched_on() -> None:
     labels, depth = _scene()
     assert refine(labels, P, depth_mm=depth).max() == 2
     assert refine(labels, P).max() == 3
-    assert refine(labels, dataclasses.replace(P, join_occluded=False), depth_mm=depth).max() == 3
+    neither = dataclasses.replace(P, join_occluded=False, hidden_max_gap_ratio=0.0)
+    assert refine(labels, neither, depth_mm=depth).max() == 3
+    hidden_only = dataclasses.replace(P, join_occluded=False)
+    assert refine(labels, hidden_only, depth_mm=depth).max() == 3  # needs the focal length
+    assert refine(labels, hidden_only, depth_mm=depth, focal_px=FX).max() == 2
+
+
+# -- join_hidden ----------------------------------------------------------------------------
+
+
+def _brick_under_stone(stone_mm: float = 1100.0, tilt=(0.0, 0.0)):
+    """A brick (rows 30-69, x 40-119, 50 mm high) whose middle (x 65-94) a stone covers
+    (rows 20-79): the two visible ends are 25 x 40 px, wider across the brick than along it,
+    so the collinear rule cannot take their axis for the brick's."""
+    depth = np.full((H, W), BELT_MM)
+    labels = np.zeros((H, W), np.int32)
+    yy, xx = np.mgrid[0:H, 0:W].astype(float)
+    brick = BELT_MM - 50.0 - tilt[0] * (xx - 40) - tilt[1] * (yy - 30)
+    depth[30:70, 40:120] = brick[30:70, 40:120]
+    labels[30:70, 40:65] = 1
+    labels[30:70, 95:120] = 3
+    depth[20:80, 65:95] = stone_mm
+    labels[20:80, 65:95] = 2
+    return labels, depth
+
+
+def test_the_two_ends_of_a_brick_under_a_stone_are_joined() -> None:
+    labels, depth = _brick_under_stone()
+    assert np.array_equal(join_occluded(labels, depth, P), labels)  # not collinear parts
+    out = join_hidden(labels, depth, FX, P)
+    assert out[50, 50] == out[50, 110] and out[50, 80] != out[50, 50]
+    assert len(np.unique(out)) == 3
+
+
+def test_a_tilted_brick_is_joined_too() -> None:
+    labels, depth = _brick_under_stone(tilt=(0.3, 0.4))  # 24 mm along it, 16 mm across it
+    out = join_hidden(labels, depth, FX, P)
+    assert out[50, 50] == out[50, 110]
+
+
+def test_a_dropout_strip_across_a_plank_is_a_hidden_middle() -> None:
+    labels, depth = _brick_under_stone()
+    labels[20:80, 65:95] = 0
+    depth[20:80, 65:95] = 0.0  # no depth at all between the ends: the sensor lost it
+    out = join_hidden(labels, depth, FX, P)
+    assert out[50, 50] == out[50, 110]
+
+
+def test_hidden_look_alikes_are_not_joined() -> None:
+    labels, depth = _brick_under_stone()
+    belt = labels.copy()
+    belt[20:80, 65:95] = 0
+    belt_depth = depth.copy()
+    belt_depth[20:80, 65:95] = BELT_MM  # belt between the ends: two bricks
+    assert np.array_equal(join_hidden(belt, belt_depth, FX, P), belt)
+    low = _brick_under_stone(stone_mm=BELT_MM - 20.0)  # the middle object is below the tops
+    assert np.array_equal(join_hidden(*low, FX, P), low[0])
+    step = depth.copy()
+    step[30:70, 95:120] -= 40.0  # the right end 4 cm higher: another object
+    assert np.array_equal(join_hidden(labels, step, FX, P), labels)
+    small_step = depth.copy()
+    small_step[30:70, 95:120] -= 10.0  # 1 cm: one tilted plane would fit both within 3 mm,
+    assert np.array_equal(join_hidden(labels, small_step, FX, P), labels)  # but each is level
+    touching = labels.copy()
+    touching[30:70, 65:95] = 0
+    touching[30:70, 65:80] = 1  # the left piece reaches the right one under the stone:
+    touching[30:70, 80:95] = 3  # touching segments are the one-surface joins' to decide
+    assert np.array_equal(join_hidden(touching, depth, FX, P), touching)
+
+
+def test_a_hidden_middle_larger_than_the_ends_is_not_joined() -> None:
+    """Two stubs 5 px long either side of a 70 px occluder: the hidden part would be 3.5 times
+    what shows, more than ``hidden_max_gap_ratio`` (0.6) allows."""
+    depth = np.full((H, W), BELT_MM)
+    labels = np.zeros((H, W), np.int32)
+    depth[30:70, 40:120] = BELT_MM - 50.0
+    labels[30:70, 40:50], labels[30:70, 110:120] = 1, 3
+    depth[20:80, 50:110], labels[20:80, 50:110] = 1100.0, 2
+    assert np.array_equal(
+        join_hidden(labels, depth, FX, dataclasses.replace(P, hidden_min_px=50)), labels
+    )
+    loose = dataclasses.replace(P, hidden_min_px=50, hidden_max_gap_ratio=5.0)
+    assert (
+        join_hidden(labels, depth, FX, loose)[50, 45]
+        == join_hidden(labels, depth, FX, loose)[50, 115]
+    )
+
+
+def test_hidden_joins_switch_and_sizes() -> None:
+    labels, depth = _brick_under_stone()
+    assert np.array_equal(
+        join_hidden(labels, depth, FX, dataclasses.replace(P, hidden_max_gap_ratio=0.0)), labels
+    )
+    assert np.array_equal(
+        join_hidden(labels, depth, FX, dataclasses.replace(P, hidden_min_px=1001)), labels
+    )
+    with pytest.raises(ValueError, match="`depth_mm`.*shape"):
+        join_hidden(labels, depth[:, :-1], FX, P)
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**16), n_labels=st.integers(1, 8), spread=st.floats(0.0, 80.0))
+def test_hidden_joins_coarsen_the_partition(seed: int, n_labels: int, spread: float) -> None:
+    """Whatever the segments and depths: the background is kept, every input segment lies in
+    one output segment, and labels are only ever replaced by smaller ones."""
+    rng = np.random.default_rng(seed)
+    labels = np.zeros((H, W), np.int32)
+    for j in range(1, n_labels + 1):
+        y, x = rng.integers(0, H - 20), rng.integers(0, W - 30)
+        labels[y : y + rng.integers(10, 20), x : x + rng.integers(10, 30)] = j
+    depth = np.where(labels > 0, 1150.0 - spread * rng.random(labels.shape), BELT_MM)
+    depth[rng.random(labels.shape) < 0.05] = 0.0
+    out = join_hidden(labels, depth, FX, dataclasses.replace(P, hidden_min_px=50))
+    assert np.array_equal(out > 0, labels > 0)
+    assert (out <= labels).all()
+    for j in np.unique(labels[labels > 0]):
+        assert np.unique(out[labels == j]).size == 1
+
+
+def test_pipeline_joins_the_ends_of_a_brick_under_a_stone() -> None:
+    """End to end on a rendered frame: a brick 50 mm high with a 100 mm stone across its
+    middle is one object with hidden joins, two without."""
+    h, w = 120, 200
+    k = Intrinsics(575.0, 575.0, 100.0, 60.0, w, h)
+    rng = np.random.default_rng(3)
+    rgb = np.full((h, w, 3), 110, np.uint8)
+    belt = [
+        Frame(rgb, (1.2 + rng.normal(0, 5e-4, (h, w))).astype(np.float32), k, i) for i in range(8)
+    ]
+    model = fit_gmm(belt, Params().background)
+    depth = np.full((h, w), 1.2, np.float32)
+    depth[40:80, 50:150] = 1.15
+    yy, xx = np.mgrid[0:h, 0:w]
+    stone = (xx - 100) ** 2 / 20.0**2 + (yy - 60) ** 2 / 32.0**2 <= 1.0
+    depth[stone] = 1.10
+    depth += rng.normal(0, 5e-4, depth.shape).astype(np.float32)
+    frame = Frame(rgb, depth, k, 0)
+    on = np.asarray(pipeline.run(frame, model, Params()).layers["labels"])
+    off_params = Params().replace("refine.hidden_max_gap_ratio", 0.0)
+    off = np.asarray(pipeline.run(frame, model, off_params).layers["labels"])
+    assert on[60, 60] == on[60, 140] != on[60, 100]
+    assert off[60, 60] != off[60, 140]

@@ -18,6 +18,27 @@ object. Two segments ``A`` and ``B`` are joined when all of these hold:
 
 Joined segments share a label (it may be disconnected); each segment joins at most one
 partner (the closest), and a chain A-B-C may form through the ends.
+
+:func:`join_hidden` is the shape-free form of the same physics, for parts that are not
+elongated (a brick's two ends, a plank stub whose axis the moments get wrong). Stones, bricks
+and planks are convex seen from above, so the middle an occluder hides is the part of the two
+pieces' convex hull that neither covers. Two segments ``A`` and ``B`` are joined when all of
+these hold:
+
+- both have at least ``hidden_min_px`` pixels, they do not touch (not even diagonally) and
+  their boxes lie at most :data:`MAX_GAP_PX` apart;
+- the gap, the pieces' convex hull shaved by :data:`HULL_SHAVE_PX` less the pieces, is not
+  empty and holds at most ``hidden_max_gap_ratio`` times the pieces' pixels (the hidden
+  middle is smaller than what shows);
+- one plane: a plane fitted to both pieces' depth (over pixel coordinates) lies within
+  :data:`MAX_TILT_DEG` of each piece's own plane and leaves each piece's median absolute
+  residual within ``join_max_step_mm``, and the pieces' own planes meet within
+  ``join_max_step_mm`` at the gap's centroid;
+- hidden, not absent: at most :data:`MAX_CONTRADICTING` of the gap has depth that contradicts
+  the plane (belt, or a segment neither on the plane within ``join_max_step_mm`` nor at least
+  ``join_min_above_mm`` above it), and at least :data:`MIN_COVERED` of it lies on segments at
+  least ``join_min_above_mm`` above the plane, or at least :data:`MIN_DEPTHLESS` of it has no
+  depth (a dropout strip across a plank).
 """
 
 from __future__ import annotations
@@ -25,7 +46,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Final
 
+import cv2
 import numpy as np
+from numba import njit
 
 from wastseg.labels import Joins, label_stats
 from wastseg.params import RefineParams
@@ -42,6 +65,19 @@ COVERED: Final = 0.9
 END_PX: Final = 8.0
 #: Collinear: each centroid within this many widths of the other part's axis line.
 MAX_OFFSET_WIDTHS: Final = 0.75
+#: join_hidden: the hull is eroded by this many px (a 5x5 square) before the pieces are taken
+#: out, so that the 1-2 px their outlines are off does not count as gap.
+HULL_SHAVE_PX: Final = 2
+#: join_hidden: largest share of the gap whose depth says the object is not there.
+MAX_CONTRADICTING: Final = 0.05
+#: join_hidden: smallest share of the gap on higher segments ...
+MIN_COVERED: Final = 0.5
+#: ... or without depth.
+MIN_DEPTHLESS: Final = 0.8
+#: join_hidden: fewest pixels with depth a piece needs for the plane test.
+MIN_PLANE_PX: Final = 20
+#: join_hidden: largest angle between a piece's own plane and the two pieces' plane.
+MAX_TILT_DEG: Final = 15.0
 
 
 @dataclass(frozen=True)
@@ -217,3 +253,240 @@ def _gap(
     if above.mean() < COVERED:
         return None
     return gap
+
+
+def join_hidden(
+    labels: np.ndarray, depth_mm: np.ndarray, focal_px: float, p: RefineParams
+) -> np.ndarray:
+    """Give the two apart pieces of one convex object whose middle others hide one label.
+
+    See the module docstring for the tests.
+
+    Parameters
+    ----------
+    labels : (H, W) integer ndarray
+        0 = background.
+    depth_mm : (H, W) float ndarray
+        Depth in mm, 0 or NaN = unknown.
+    focal_px : float
+        Focal length in pixels (turns a plane's slope per pixel into a metric slope).
+    p : RefineParams
+        ``hidden_max_gap_ratio`` (0 = off), ``hidden_min_px``, ``join_max_step_mm`` and
+        ``join_min_above_mm``.
+
+    Returns
+    -------
+    (H, W) int32 ndarray
+        ``labels`` with joined segments under the smallest of their labels (not consecutive).
+
+    Raises
+    ------
+    ValueError
+        If ``depth_mm`` has another shape than ``labels``.
+
+    Examples
+    --------
+    A plank at 1000 mm with a brick 40 mm higher across its middle:
+
+    >>> from wastseg.params import RefineParams
+    >>> lab = np.zeros((20, 60), np.int32); z = np.zeros((20, 60))
+    >>> lab[5:15, 5:25], lab[5:15, 35:55], lab[2:18, 25:35] = 1, 2, 3
+    >>> z[5:15, 5:55], z[2:18, 25:35] = 1000.0, 960.0
+    >>> np.unique(join_hidden(lab, z, 575.0, RefineParams(hidden_min_px=100))).tolist()
+    [0, 1, 3]
+    """
+    out = np.asarray(labels).astype(np.int32, copy=True)
+    z = np.asarray(depth_mm)
+    if z.shape != out.shape:
+        raise ValueError(
+            f"`depth_mm` (shape {z.shape}) must have the shape of `labels` (shape {out.shape})"
+        )
+    if p.hidden_max_gap_ratio <= 0:
+        return out
+    n = int(out.max()) + 1
+    touching, lo, hi, normal, count, boxes = _scan(out, z, n)
+    big = [int(v) for v in np.flatnonzero(count >= p.hidden_min_px) if v > 0]
+    if len(big) < 2:
+        return out
+    pieces: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+    def residuals(lab: int, plane: np.ndarray) -> np.ndarray:
+        """|depth - plane| of a segment's pixels with depth."""
+        if lab not in pieces:
+            y0, y1, x0, x1 = (int(v) for v in boxes[lab])
+            ys, xs = np.nonzero(out[y0:y1, x0:x1] == lab)
+            zz = z[ys + y0, xs + x0].astype(np.float64)
+            ok = zz > 0  # NaN compares false
+            pieces[lab] = (np.stack([xs[ok] + x0, ys[ok] + y0, np.ones(ok.sum())], 1), zz[ok])
+        design, zz = pieces[lab]
+        return np.abs(zz - design @ plane)
+
+    shave = np.ones((2 * HULL_SHAVE_PX + 1,) * 2, np.uint8)
+    hulls: dict[int, np.ndarray] = {}
+
+    def hull_of(lab: int) -> np.ndarray:
+        if lab not in hulls:
+            rows = np.flatnonzero(hi[lab] >= 0)
+            ends = np.concatenate([lo[lab, rows], hi[lab, rows]])
+            hulls[lab] = cv2.convexHull(np.stack([ends, np.tile(rows, 2)], 1).astype(np.int32))
+        return hulls[lab]
+
+    # the pairs worth a look: apart (touching segments are the one-surface joins' to decide)
+    # and with boxes at most MAX_GAP_PX apart
+    ids = np.asarray(big)
+    bx = boxes[ids]
+    apart = np.maximum.reduce(
+        [
+            bx[:, None, 0] - bx[None, :, 1],
+            bx[None, :, 0] - bx[:, None, 1],
+            bx[:, None, 2] - bx[None, :, 3],
+            bx[None, :, 2] - bx[:, None, 3],
+        ]
+    )
+    near = np.triu((apart <= MAX_GAP_PX) & ~touching[np.ix_(ids, ids)], 1)
+    joins = Joins(n)
+    for i, j in zip(*np.nonzero(near), strict=True):
+        a, b = int(ids[i]), int(ids[j])
+        ba, bb = boxes[a], boxes[b]
+        n_ab = count[a] + count[b]
+        max_gap = p.hidden_max_gap_ratio * n_ab
+        hull = cv2.convexHull(np.concatenate([hull_of(a), hull_of(b)]))
+        # a lower bound of the shaved gap's pixels: the shave takes at most ~3 px of the
+        # outline (Steiner: the 2 px square's half-diagonal, plus rasterisation)
+        if cv2.contourArea(hull) - 3.0 * cv2.arcLength(hull, True) - n_ab > max_gap:
+            continue
+        y0, y1 = int(min(ba[0], bb[0])), int(max(ba[1], bb[1]))
+        x0, x1 = int(min(ba[2], bb[2])), int(max(ba[3], bb[3]))
+        crop = out[y0:y1, x0:x1]
+        filled = np.zeros(crop.shape, np.uint8)
+        cv2.fillConvexPoly(filled, hull - np.array([x0, y0], np.int32), 1)
+        gap = cv2.erode(filled, shave).view(bool) & (crop != a) & (crop != b)
+        gy, gx = np.nonzero(gap)
+        n_gap = gy.size
+        if n_gap == 0 or n_gap > max_gap:
+            continue
+        zg = z[gy + y0, gx + x0].astype(np.float64)
+        has = zg > 0  # NaN compares false
+        on_segment = crop[gy, gx] > 0
+        # plane-free first: belt with depth in the gap contradicts whatever the plane
+        n_segment = np.count_nonzero(has & on_segment)
+        if np.count_nonzero(has) - n_segment > MAX_CONTRADICTING * n_gap:
+            continue
+        n_depthless = n_gap - np.count_nonzero(has)
+        if n_segment < MIN_COVERED * n_gap and n_depthless < MIN_DEPTHLESS * n_gap:
+            continue
+        planes = _planes(normal[a], normal[b], focal_px)
+        if planes is None:
+            continue
+        plane, own_a, own_b = planes
+        if (
+            np.median(residuals(a, plane)) > p.join_max_step_mm
+            or np.median(residuals(b, plane)) > p.join_max_step_mm
+        ):
+            continue
+        # the pieces' own planes meet under the middle (two level boxes at different heights
+        # fit one tilted plane, but each piece's own plane misses the other's)
+        gxy = np.array([gx.mean() + x0, gy.mean() + y0, 1.0])
+        if abs(float((own_a - own_b) @ gxy)) > p.join_max_step_mm:
+            continue
+        surface = plane[0] * (gx + x0) + plane[1] * (gy + y0) + plane[2]
+        above = on_segment & has & (zg <= surface - p.join_min_above_mm)
+        level = on_segment & has & (np.abs(zg - surface) <= p.join_max_step_mm)
+        if np.count_nonzero(has & ~above & ~level) > MAX_CONTRADICTING * n_gap:
+            continue
+        n_above = np.count_nonzero(above)
+        if n_above < MIN_COVERED * n_gap and n_depthless < MIN_DEPTHLESS * n_gap:
+            continue
+        joins.join(a, b)
+    if joins.joined().size == 0:
+        return out
+    return joins.lut()[out]
+
+
+@njit(cache=True, nogil=True)
+def _scan(labels, depth, n):
+    """In one pass: which labels touch (8-neighbours, (n, n) bool, symmetric), each label's
+    first and last column per row ((n, H) int32, -1 where the row has none) and the normal
+    equations of a plane z = cx x + cy y + c0 over its pixels with depth ((n, 9) float64:
+    count, sums of x, y, z, xx, xy, yy, xz, yz); also each label's pixel count ((n,) int64)
+    and box ((n, 4) int64, ``(y0, y1, x0, x1)`` half-open, zeros for absent labels)."""
+    h, w = labels.shape
+    touching = np.zeros((n, n), np.bool_)
+    lo = np.full((n, h), -1, np.int32)
+    hi = np.full((n, h), -1, np.int32)
+    normal = np.zeros((n, 9), np.float64)
+    count = np.zeros(n, np.int64)
+    boxes = np.zeros((n, 4), np.int64)
+    for y in range(h):
+        for x in range(w):
+            a = labels[y, x]
+            if a == 0:
+                continue
+            if count[a] == 0:
+                boxes[a, 0], boxes[a, 2], boxes[a, 3] = y, x, x + 1
+            count[a] += 1
+            boxes[a, 1] = y + 1
+            if hi[a, y] < 0:
+                lo[a, y] = x
+                boxes[a, 2] = min(boxes[a, 2], x)
+            hi[a, y] = x
+            for dy, dx in ((0, 1), (1, -1), (1, 0), (1, 1)):
+                yy, xx = y + dy, x + dx
+                if yy < h and 0 <= xx < w:
+                    b = labels[yy, xx]
+                    if b != 0 and b != a:
+                        touching[a, b] = True
+                        touching[b, a] = True
+            d = np.float64(depth[y, x])
+            if d > 0:  # NaN compares false
+                s = normal[a]
+                s[0] += 1.0
+                s[1] += x
+                s[2] += y
+                s[3] += d
+                s[4] += x * x
+                s[5] += x * y
+                s[6] += y * y
+                s[7] += x * d
+                s[8] += y * d
+        for k in range(n):
+            if hi[k, y] >= 0:
+                boxes[k, 3] = max(boxes[k, 3], hi[k, y] + 1)
+    return touching, lo, hi, normal, count, boxes
+
+
+def _planes(
+    sa: np.ndarray, sb: np.ndarray, focal_px: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """The least-squares planes ``(cx, cy, c0)`` of z = cx x + cy y + c0 through both
+    segments' pixels with depth and through each one's, from their :func:`_scan` sums, when
+    each segment's own plane lies within :data:`MAX_TILT_DEG` of the joint one; None when not,
+    when either has fewer than :data:`MIN_PLANE_PX` such pixels or its pixels are collinear."""
+    if min(sa[0], sb[0]) < MIN_PLANE_PX:
+        return None
+    own_a, own_b, joint = _plane(sa), _plane(sb), _plane(sa + sb)
+    if own_a is None or own_b is None or joint is None:
+        return None
+    z_mm = (sa[3] + sb[3]) / (sa[0] + sb[0])
+    up = _normal(joint, focal_px, z_mm)
+    for own in (own_a, own_b):
+        cos = min(1.0, float(_normal(own, focal_px, z_mm) @ up))
+        if np.degrees(np.arccos(cos)) > MAX_TILT_DEG:
+            return None
+    return joint, own_a, own_b
+
+
+def _plane(s: np.ndarray) -> np.ndarray | None:
+    """Least-squares plane from :func:`_scan` sums, None when they are degenerate."""
+    lhs = np.array([[s[4], s[5], s[1]], [s[5], s[6], s[2]], [s[1], s[2], s[0]]])
+    rhs = np.array([s[7], s[8], s[3]])
+    try:
+        return np.linalg.solve(lhs, rhs)
+    except np.linalg.LinAlgError:
+        return None
+
+
+def _normal(plane: np.ndarray, focal_px: float, z_mm: float) -> np.ndarray:
+    """Unit normal of a plane of depth over pixels, in metric units at depth ``z_mm``."""
+    g = np.array([-plane[0] * focal_px / z_mm, -plane[1] * focal_px / z_mm, 1.0])
+    return g / np.linalg.norm(g)

@@ -592,6 +592,18 @@ class RefineParams(StageParams):
         unit="mm",
         help="the object in the gap lies at least this far above the parts' surface",
     )
+    hidden_max_gap_ratio: float = param(
+        0.6,
+        min=0.0,
+        max=10.0,
+        step=0.05,
+        help="hidden middles: two apart segments on one plane whose convex hull's gap lies "
+        "under higher objects join when the gap is at most this share of their pixels "
+        "(0 = off; beyond the paper)",
+    )
+    hidden_min_px: int = param(
+        150, min=1, max=1000000, unit="px", help="hidden middles: smallest segment joined"
+    )
 
 
 STAGE_CLASSES: Final = (
@@ -769,6 +781,7 @@ PAPER_PRESET: Final[dict[str, Any]] = {
     "refine.edge_piece_max_px": 0,
     "refine.split_necks": False,
     "refine.join_occluded": False,
+    "refine.hidden_max_gap_ratio": 0.0,
 }
 
 PRESETS: Final[dict[str, dict[str, Any]]] = {"default": {}, "paper": PAPER_PRESET}

@@ -136,7 +136,11 @@ def _refine(
     crop = (slice(box[0], box[1]), slice(box[2], box[3]))
     support = neck_support(inner[crop], ambiguous[crop]) if p.split_necks else None
     need_depth = (
-        p.join_occluded or p.edge_piece_max_px > 0 or p.merge_surfaces or p.wall_max_offset_mm > 0
+        p.join_occluded
+        or p.edge_piece_max_px > 0
+        or p.merge_surfaces
+        or p.wall_max_offset_mm > 0
+        or p.hidden_max_gap_ratio > 0
     )
     depth_mm = frame.depth[crop] * MM_PER_M if need_depth else None
     out = np.zeros(relabeled.shape, np.int32)

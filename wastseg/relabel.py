@@ -28,7 +28,7 @@ from numba import njit
 from wastseg.ambiguous import Ambiguity, components
 from wastseg.labels import consecutive, flood_pieces, largest_pieces
 from wastseg.necks import split_necks
-from wastseg.occlusion import join_occluded
+from wastseg.occlusion import join_hidden, join_occluded
 from wastseg.params import RefineParams, RelabelParams
 from wastseg.pieces import split_edge_pieces
 from wastseg.superpixels import Superpixels
@@ -348,7 +348,9 @@ def refine(
     (:func:`wastseg.surfaces.merge_surfaces`): a piece cut off one segment joins the
     neighbour it continues. Last, with ``p.wall_max_offset_mm > 0``, ``depth_mm`` and
     ``camera``, a segment that is the side face below its neighbour's edge joins it
-    (:func:`wastseg.walls.merge_walls`).
+    (:func:`wastseg.walls.merge_walls`), and, with ``p.hidden_max_gap_ratio > 0``,
+    ``depth_mm`` and ``focal_px``, the two apart pieces of an object whose middle others hide join
+    (:func:`wastseg.occlusion.join_hidden`).
 
     Parameters
     ----------
@@ -402,6 +404,8 @@ def refine(
         out = merge_surfaces(out, edges, depth_mm, focal_px, p)
     if p.wall_max_offset_mm > 0 and depth_mm is not None and camera is not None:
         out = merge_walls(out, depth_mm, camera, p)
+    if p.hidden_max_gap_ratio > 0 and depth_mm is not None and focal_px:
+        out = join_hidden(out, depth_mm, focal_px, p)
     return consecutive(out)
 
 
