@@ -344,9 +344,26 @@ def join_hidden(
         ]
     )
     near = np.triu((apart <= MAX_GAP_PX) & ~touching[np.ix_(ids, ids)], 1)
+    first, second = (ids[k] for k in np.nonzero(near))
+    # the plane tests that need no pixels, for every such pair at once
+    level, joints, owns_a, owns_b = _pair_planes(normal, first, second, focal_px)
+    # the own planes must meet at the gap's centroid, which lies in the pair's box: where
+    # their difference has one sign beyond join_max_step_mm at all four corners, they cannot
+    y0s = np.minimum(boxes[first, 0], boxes[second, 0])
+    y1s = np.maximum(boxes[first, 1], boxes[second, 1]) - 1
+    x0s = np.minimum(boxes[first, 2], boxes[second, 2])
+    x1s = np.maximum(boxes[first, 3], boxes[second, 3]) - 1
+    diff = owns_a - owns_b
+    corners = np.stack(
+        [diff[:, 0] * cx + diff[:, 1] * cy + diff[:, 2] for cx in (x0s, x1s) for cy in (y0s, y1s)]
+    )
+    level &= (corners.min(axis=0) <= p.join_max_step_mm) & (
+        corners.max(axis=0) >= -p.join_max_step_mm
+    )
     joins = Joins(n)
-    for i, j in zip(*np.nonzero(near), strict=True):
-        a, b = int(ids[i]), int(ids[j])
+    for k in np.flatnonzero(level):
+        a, b = int(first[k]), int(second[k])
+        plane, own_a, own_b = joints[k], owns_a[k], owns_b[k]
         ba, bb = boxes[a], boxes[b]
         n_ab = count[a] + count[b]
         max_gap = p.hidden_max_gap_ratio * n_ab
@@ -375,10 +392,6 @@ def join_hidden(
         n_depthless = n_gap - np.count_nonzero(has)
         if n_segment < MIN_COVERED * n_gap and n_depthless < MIN_DEPTHLESS * n_gap:
             continue
-        planes = _planes(normal[a], normal[b], focal_px)
-        if planes is None:
-            continue
-        plane, own_a, own_b = planes
         if (
             np.median(residuals(a, plane)) > p.join_max_step_mm
             or np.median(residuals(b, plane)) > p.join_max_step_mm
@@ -430,63 +443,72 @@ def _scan(labels, depth, n):
                 lo[a, y] = x
                 boxes[a, 2] = min(boxes[a, 2], x)
             hi[a, y] = x
-            for dy, dx in ((0, 1), (1, -1), (1, 0), (1, 1)):
-                yy, xx = y + dy, x + dx
-                if yy < h and 0 <= xx < w:
-                    b = labels[yy, xx]
+            # the 8-neighbourhood, each pair once: right, and the three below
+            if x + 1 < w:
+                b = labels[y, x + 1]
+                if b != 0 and b != a:
+                    touching[a, b] = touching[b, a] = True
+            if y + 1 < h:
+                for xx in range(max(x - 1, 0), min(x + 2, w)):
+                    b = labels[y + 1, xx]
                     if b != 0 and b != a:
-                        touching[a, b] = True
-                        touching[b, a] = True
+                        touching[a, b] = touching[b, a] = True
             d = np.float64(depth[y, x])
             if d > 0:  # NaN compares false
-                s = normal[a]
-                s[0] += 1.0
-                s[1] += x
-                s[2] += y
-                s[3] += d
-                s[4] += x * x
-                s[5] += x * y
-                s[6] += y * y
-                s[7] += x * d
-                s[8] += y * d
+                normal[a, 0] += 1.0
+                normal[a, 1] += x
+                normal[a, 2] += y
+                normal[a, 3] += d
+                normal[a, 4] += x * x
+                normal[a, 5] += x * y
+                normal[a, 6] += y * y
+                normal[a, 7] += x * d
+                normal[a, 8] += y * d
         for k in range(n):
             if hi[k, y] >= 0:
                 boxes[k, 3] = max(boxes[k, 3], hi[k, y] + 1)
     return touching, lo, hi, normal, count, boxes
 
 
-def _planes(
-    sa: np.ndarray, sb: np.ndarray, focal_px: float
-) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-    """The least-squares planes ``(cx, cy, c0)`` of z = cx x + cy y + c0 through both
-    segments' pixels with depth and through each one's, from their :func:`_scan` sums, when
-    each segment's own plane lies within :data:`MAX_TILT_DEG` of the joint one; None when not,
-    when either has fewer than :data:`MIN_PLANE_PX` such pixels or its pixels are collinear."""
-    if min(sa[0], sb[0]) < MIN_PLANE_PX:
-        return None
-    own_a, own_b, joint = _plane(sa), _plane(sb), _plane(sa + sb)
-    if own_a is None or own_b is None or joint is None:
-        return None
-    z_mm = (sa[3] + sb[3]) / (sa[0] + sb[0])
+def _pair_planes(
+    normal: np.ndarray, first: np.ndarray, second: np.ndarray, focal_px: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """For each pair ``(first[k], second[k])``: whether each has :data:`MIN_PLANE_PX` pixels
+    with depth and its own plane lies within :data:`MAX_TILT_DEG` of the pair's plane, and the
+    least-squares planes ``(cx, cy, c0)`` of z = cx x + cy y + c0 through both and through
+    each, from the :func:`_scan` sums ``normal``. Degenerate (collinear) pixel sets fail."""
+    sa, sb = normal[first], normal[second]
+    own_a, ok_a = _solve_planes(sa)
+    own_b, ok_b = _solve_planes(sb)
+    joint, ok = _solve_planes(sa + sb)
+    ok &= ok_a & ok_b & (np.minimum(sa[:, 0], sb[:, 0]) >= MIN_PLANE_PX)
+    z_mm = (sa[:, 3] + sb[:, 3]) / np.maximum(sa[:, 0] + sb[:, 0], 1.0)
     up = _normal(joint, focal_px, z_mm)
+    cos_min = np.cos(np.radians(MAX_TILT_DEG))
     for own in (own_a, own_b):
-        cos = min(1.0, float(_normal(own, focal_px, z_mm) @ up))
-        if np.degrees(np.arccos(cos)) > MAX_TILT_DEG:
-            return None
-    return joint, own_a, own_b
+        ok &= np.einsum("ij,ij->i", _normal(own, focal_px, z_mm), up) >= cos_min
+    return ok, joint, own_a, own_b
 
 
-def _plane(s: np.ndarray) -> np.ndarray | None:
-    """Least-squares plane from :func:`_scan` sums, None when they are degenerate."""
-    lhs = np.array([[s[4], s[5], s[1]], [s[5], s[6], s[2]], [s[1], s[2], s[0]]])
-    rhs = np.array([s[7], s[8], s[3]])
-    try:
-        return np.linalg.solve(lhs, rhs)
-    except np.linalg.LinAlgError:
-        return None
+def _solve_planes(s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Least-squares planes from rows of :func:`_scan` sums ((m, 9)): ``(m, 3)`` planes and
+    whether each system was regular."""
+    lhs = np.stack(
+        [
+            np.stack([s[:, 4], s[:, 5], s[:, 1]], 1),
+            np.stack([s[:, 5], s[:, 6], s[:, 2]], 1),
+            np.stack([s[:, 1], s[:, 2], s[:, 0]], 1),
+        ],
+        1,
+    )
+    regular = np.linalg.det(lhs) != 0
+    lhs[~regular] = np.eye(3)
+    return np.linalg.solve(lhs, s[:, [7, 8, 3], None])[..., 0], regular
 
 
-def _normal(plane: np.ndarray, focal_px: float, z_mm: float) -> np.ndarray:
-    """Unit normal of a plane of depth over pixels, in metric units at depth ``z_mm``."""
-    g = np.array([-plane[0] * focal_px / z_mm, -plane[1] * focal_px / z_mm, 1.0])
-    return g / np.linalg.norm(g)
+def _normal(planes: np.ndarray, focal_px: float, z_mm: np.ndarray) -> np.ndarray:
+    """Unit normals ((m, 3)) of planes of depth over pixels ((m, 3)), in metric units at
+    depths ``z_mm`` ((m,))."""
+    scale = focal_px / z_mm
+    g = np.stack([-planes[:, 0] * scale, -planes[:, 1] * scale, np.ones(len(planes))], 1)
+    return g / np.linalg.norm(g, axis=1, keepdims=True)
