@@ -348,6 +348,9 @@ def scenes(draw):
 def test_nothing_invalid_is_foreground_unless_an_interior_hole_or_a_rim(
     flat_model, depth, refit, max_hole, steps, rim_px, side
 ) -> None:
+    # depthless_min_px 0: a depth-less region of 100+ px away from blobs is an object by
+    # design (test_a_large_depthless_region_away_from_blobs_is_an_object); a 10 x 11 hole
+    # of this strategy can be one
     p = BackgroundParams(
         local_refit=refit,
         max_hole_px=max_hole,
@@ -356,6 +359,7 @@ def test_nothing_invalid_is_foreground_unless_an_interior_hole_or_a_rim(
         edge_refine=steps,
         rim_px=rim_px,
         projector_side=side,
+        depthless_min_px=0,
     )
     plain = foreground(frame(depth), flat_model, dataclasses.replace(p, rim_fill=False))
     bad = plain.mask & (depth == 0)
