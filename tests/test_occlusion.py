@@ -159,8 +159,20 @@ def test_hidden_look_alikes_are_not_joined() -> None:
     touching = labels.copy()
     touching[30:70, 65:95] = 0
     touching[30:70, 65:80] = 1  # the left piece reaches the right one under the stone:
-    touching[30:70, 80:95] = 3  # touching segments are the one-surface joins' to decide
+    touching[30:70, 80:95] = 3  # a 40 px boundary is the one-surface joins' to decide
     assert np.array_equal(join_hidden(touching, depth, FX, P), touching)
+
+
+def test_ends_meeting_in_a_corner_beside_the_occluder_are_joined() -> None:
+    """A short contact (a few pixel pairs, a corner the stone does not cover) is no reason
+    to keep the two ends apart; a long one is."""
+    labels, depth = _brick_under_stone()
+    corner = labels.copy()
+    corner[68:70, 65:80], corner[68:70, 80:95] = 1, 3  # the stone leaves a 2 px strip free
+    depth[68:70, 65:95] = BELT_MM - 50.0
+    corner[70:80, 65:95] = 2
+    out = join_hidden(corner, depth, FX, P)
+    assert out[50, 50] == out[50, 110]
 
 
 def test_a_hidden_middle_larger_than_the_ends_is_not_joined() -> None:

@@ -25,8 +25,10 @@ and planks are convex seen from above, so the middle an occluder hides is the pa
 pieces' convex hull that neither covers. Two segments ``A`` and ``B`` are joined when all of
 these hold:
 
-- both have at least ``hidden_min_px`` pixels, they do not touch (not even diagonally) and
-  their boxes lie at most :data:`MAX_GAP_PX` apart;
+- both have at least ``hidden_min_px`` pixels, their boxes lie at most :data:`MAX_GAP_PX`
+  apart, and they touch along at most :data:`MAX_CONTACT_SHARE` of the smaller hull perimeter
+  of the two (8-neighbour pixel pairs; a plank's two ends may meet in a corner beside the
+  occluder, while segments that share a long boundary are the one-surface joins' to decide);
 - the gap, the pieces' convex hull shaved by :data:`HULL_SHAVE_PX` less the pieces, is not
   empty and holds at most ``hidden_max_gap_ratio`` times the pieces' pixels (the hidden
   middle is smaller than what shows);
@@ -68,6 +70,9 @@ MAX_OFFSET_WIDTHS: Final = 0.75
 #: join_hidden: the hull is eroded by this many px (a 5x5 square) before the pieces are taken
 #: out, so that the 1-2 px their outlines are off does not count as gap.
 HULL_SHAVE_PX: Final = 2
+#: join_hidden: longest contact (8-neighbour pixel pairs) between the two segments, as a share
+#: of the smaller of their hulls' perimeters.
+MAX_CONTACT_SHARE: Final = 0.3
 #: join_hidden: largest share of the gap whose depth says the object is not there.
 MAX_CONTRADICTING: Final = 0.05
 #: join_hidden: smallest share of the gap on higher segments ...
@@ -304,7 +309,7 @@ def join_hidden(
     if p.hidden_max_gap_ratio <= 0:
         return out
     n = int(out.max()) + 1
-    touching, lo, hi, normal, count, boxes = _scan(out, z, n)
+    contact, lo, hi, normal, count, boxes = _scan(out, z, n)
     big = [int(v) for v in np.flatnonzero(count >= p.hidden_min_px) if v > 0]
     if len(big) < 2:
         return out
@@ -331,8 +336,8 @@ def join_hidden(
             hulls[lab] = cv2.convexHull(np.stack([ends, np.tile(rows, 2)], 1).astype(np.int32))
         return hulls[lab]
 
-    # the pairs worth a look: apart (touching segments are the one-surface joins' to decide)
-    # and with boxes at most MAX_GAP_PX apart
+    # the pairs worth a look: boxes at most MAX_GAP_PX apart (the contact test comes later, it
+    # needs the hulls)
     ids = np.asarray(big)
     bx = boxes[ids]
     apart = np.maximum.reduce(
@@ -343,7 +348,7 @@ def join_hidden(
             bx[None, :, 2] - bx[:, None, 3],
         ]
     )
-    near = np.triu((apart <= MAX_GAP_PX) & ~touching[np.ix_(ids, ids)], 1)
+    near = np.triu(apart <= MAX_GAP_PX, 1)
     first, second = (ids[k] for k in np.nonzero(near))
     # the plane tests that need no pixels, for every such pair at once
     level, joints, owns_a, owns_b = _pair_planes(normal, first, second, focal_px)
@@ -365,6 +370,10 @@ def join_hidden(
         a, b = int(first[k]), int(second[k])
         plane, own_a, own_b = joints[k], owns_a[k], owns_b[k]
         ba, bb = boxes[a], boxes[b]
+        if contact[a, b] > MAX_CONTACT_SHARE * min(
+            cv2.arcLength(hull_of(a), True), cv2.arcLength(hull_of(b), True)
+        ):
+            continue
         n_ab = count[a] + count[b]
         max_gap = p.hidden_max_gap_ratio * n_ab
         hull = cv2.convexHull(np.concatenate([hull_of(a), hull_of(b)]))
@@ -418,13 +427,13 @@ def join_hidden(
 
 @njit(cache=True, nogil=True)
 def _scan(labels, depth, n):
-    """In one pass: which labels touch (8-neighbours, (n, n) bool, symmetric), each label's
-    first and last column per row ((n, H) int32, -1 where the row has none) and the normal
-    equations of a plane z = cx x + cy y + c0 over its pixels with depth ((n, 9) float64:
+    """In one pass: how many 8-neighbour pixel pairs each two labels share ((n, n) int32,
+    symmetric), each label's first and last column per row ((n, H) int32, -1 where the row
+    has none) and the normal equations of a plane z = cx x + cy y + c0 over its pixels with depth ((n, 9) float64:
     count, sums of x, y, z, xx, xy, yy, xz, yz); also each label's pixel count ((n,) int64)
     and box ((n, 4) int64, ``(y0, y1, x0, x1)`` half-open, zeros for absent labels)."""
     h, w = labels.shape
-    touching = np.zeros((n, n), np.bool_)
+    contact = np.zeros((n, n), np.int32)
     lo = np.full((n, h), -1, np.int32)
     hi = np.full((n, h), -1, np.int32)
     normal = np.zeros((n, 9), np.float64)
@@ -447,12 +456,14 @@ def _scan(labels, depth, n):
             if x + 1 < w:
                 b = labels[y, x + 1]
                 if b != 0 and b != a:
-                    touching[a, b] = touching[b, a] = True
+                    contact[a, b] += 1
+                    contact[b, a] += 1
             if y + 1 < h:
                 for xx in range(max(x - 1, 0), min(x + 2, w)):
                     b = labels[y + 1, xx]
                     if b != 0 and b != a:
-                        touching[a, b] = touching[b, a] = True
+                        contact[a, b] += 1
+                        contact[b, a] += 1
             d = np.float64(depth[y, x])
             if d > 0:  # NaN compares false
                 normal[a, 0] += 1.0
@@ -467,7 +478,7 @@ def _scan(labels, depth, n):
         for k in range(n):
             if hi[k, y] >= 0:
                 boxes[k, 3] = max(boxes[k, 3], hi[k, y] + 1)
-    return touching, lo, hi, normal, count, boxes
+    return contact, lo, hi, normal, count, boxes
 
 
 def _pair_planes(
