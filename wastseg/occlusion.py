@@ -52,7 +52,7 @@ import cv2
 import numpy as np
 from numba import njit
 
-from wastseg.labels import Joins, label_stats
+from wastseg.labels import Joins, check_shapes, label_stats
 from wastseg.params import RefineParams
 
 #: Narrower part's width at least this share of the wider one's.
@@ -119,11 +119,7 @@ def join_occluded(labels: np.ndarray, depth_mm: np.ndarray, p: RefineParams) -> 
     """
     out = np.asarray(labels).astype(np.int32, copy=True)
     depth_mm = np.asarray(depth_mm)  # read as float64 where sampled (no full-size copy)
-    if depth_mm.shape != out.shape:
-        raise ValueError(
-            f"`depth_mm` (shape {depth_mm.shape}) must have the shape of `labels` "
-            f"(shape {out.shape})"
-        )
+    check_shapes(labels=out, depth_mm=depth_mm)
     parts = _parts(out, depth_mm, p.join_min_px)
     if len(parts) < 2:
         return out
@@ -302,10 +298,7 @@ def join_hidden(
     """
     out = np.asarray(labels).astype(np.int32, copy=True)
     z = np.asarray(depth_mm)
-    if z.shape != out.shape:
-        raise ValueError(
-            f"`depth_mm` (shape {z.shape}) must have the shape of `labels` (shape {out.shape})"
-        )
+    check_shapes(labels=out, depth_mm=z)
     if p.hidden_max_gap_ratio <= 0:
         return out
     n = int(out.max()) + 1
@@ -429,9 +422,10 @@ def join_hidden(
 def _scan(labels, depth, n):
     """In one pass: how many 8-neighbour pixel pairs each two labels share ((n, n) int32,
     symmetric), each label's first and last column per row ((n, H) int32, -1 where the row
-    has none) and the normal equations of a plane z = cx x + cy y + c0 over its pixels with depth ((n, 9) float64:
-    count, sums of x, y, z, xx, xy, yy, xz, yz); also each label's pixel count ((n,) int64)
-    and box ((n, 4) int64, ``(y0, y1, x0, x1)`` half-open, zeros for absent labels)."""
+    has none), the normal equations of a plane z = cx x + cy y + c0 over its pixels with
+    depth ((n, 9) float64: count, sums of x, y, z, xx, xy, yy, xz, yz), each label's pixel
+    count ((n,) int64) and its box ((n, 4) int64, ``(y0, y1, x0, x1)`` half-open, zeros for
+    absent labels)."""
     h, w = labels.shape
     contact = np.zeros((n, n), np.int32)
     lo = np.full((n, h), -1, np.int32)
