@@ -8,11 +8,11 @@ import dataclasses
 
 import numpy as np
 import pytest
+from flat_belt import flat_belt
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from wastseg import pipeline
-from wastseg.background import fit_gmm
 from wastseg.occlusion import join_hidden, join_occluded
 from wastseg.params import Params, RefineParams
 from wastseg.types import Frame, Intrinsics
@@ -229,12 +229,7 @@ def test_pipeline_joins_the_ends_of_a_brick_under_a_stone() -> None:
     middle is one object with hidden joins, two without."""
     h, w = 120, 200
     k = Intrinsics(575.0, 575.0, 100.0, 60.0, w, h)
-    rng = np.random.default_rng(3)
-    rgb = np.full((h, w, 3), 110, np.uint8)
-    belt = [
-        Frame(rgb, (1.2 + rng.normal(0, 5e-4, (h, w))).astype(np.float32), k, i) for i in range(8)
-    ]
-    model = fit_gmm(belt, Params().background)
+    rng, rgb, model = flat_belt(k, 3)
     depth = np.full((h, w), 1.2, np.float32)
     depth[40:80, 50:150] = 1.15
     yy, xx = np.mgrid[0:h, 0:w]

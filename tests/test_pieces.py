@@ -7,11 +7,11 @@ import dataclasses
 
 import numpy as np
 import pytest
+from flat_belt import flat_belt
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from wastseg import pipeline
-from wastseg.background import fit_gmm
 from wastseg.params import Params, RefineParams
 from wastseg.pieces import split_edge_pieces
 from wastseg.relabel import refine
@@ -152,12 +152,7 @@ def test_pipeline_gives_a_stone_beside_a_plank_its_own_object() -> None:
     touches, comes out as its own object; without edge pieces it is part of the plank."""
     h, w = 120, 160
     k = Intrinsics.default_for(w, h)
-    rng = np.random.default_rng(5)
-    rgb = np.full((h, w, 3), 110, np.uint8)
-    belt = [
-        Frame(rgb, (1.2 + rng.normal(0, 5e-4, (h, w))).astype(np.float32), k, i) for i in range(8)
-    ]
-    model = fit_gmm(belt, Params().background)
+    rng, rgb, model = flat_belt(k, 5)
     depth = np.full((h, w), 1.2, np.float32)
     depth[30:90, 20:120] = 1.14  # a plank, 60 mm high
     depth[STONE] = 1.17  # the stone's visible strip, 30 mm high

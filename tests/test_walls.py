@@ -7,11 +7,11 @@ import dataclasses
 
 import numpy as np
 import pytest
+from flat_belt import flat_belt
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from wastseg import pipeline
-from wastseg.background import fit_gmm
 from wastseg.params import Params, RefineParams
 from wastseg.relabel import refine
 from wastseg.types import Frame, Intrinsics
@@ -138,12 +138,7 @@ def test_pipeline_gives_a_brick_its_side_face() -> None:
     depth edges cut off its top; with side faces on the box is one object, off it is two."""
     h, w = 120, 240
     k = Intrinsics(FX, FX, 20.0, 60.0, w, h)
-    rng = np.random.default_rng(5)
-    rgb = np.full((h, w, 3), 110, np.uint8)
-    belt = [
-        Frame(rgb, (1.2 + rng.normal(0, 5e-4, (h, w))).astype(np.float32), k, i) for i in range(8)
-    ]
-    model = fit_gmm(belt, Params().background)
+    rng, rgb, model = flat_belt(k, 5)
     x_edge = (140 - k.cx) * 1.14 / k.fx  # the top's left edge at column 140
     u = np.arange(w, dtype=np.float64)
     top = (u >= 140) & (u < 200)
