@@ -344,7 +344,7 @@ def join_hidden(
     near = np.triu(apart <= MAX_GAP_PX, 1)
     first, second = (ids[k] for k in np.nonzero(near))
     # the plane tests that need no pixels, for every such pair at once
-    level, joints, owns_a, owns_b = _pair_planes(normal, first, second, focal_px)
+    coplanar, joints, owns_a, owns_b = _pair_planes(normal, first, second, focal_px)
     # the own planes must meet at the gap's centroid, which lies in the pair's box: where
     # their difference has one sign beyond join_max_step_mm at all four corners, they cannot
     y0s = np.minimum(boxes[first, 0], boxes[second, 0])
@@ -355,11 +355,11 @@ def join_hidden(
     corners = np.stack(
         [diff[:, 0] * cx + diff[:, 1] * cy + diff[:, 2] for cx in (x0s, x1s) for cy in (y0s, y1s)]
     )
-    level &= (corners.min(axis=0) <= p.join_max_step_mm) & (
+    coplanar &= (corners.min(axis=0) <= p.join_max_step_mm) & (
         corners.max(axis=0) >= -p.join_max_step_mm
     )
     joins = Joins(n)
-    for k in np.flatnonzero(level):
+    for k in np.flatnonzero(coplanar):
         a, b = int(first[k]), int(second[k])
         plane, own_a, own_b = joints[k], owns_a[k], owns_b[k]
         ba, bb = boxes[a], boxes[b]
@@ -406,8 +406,8 @@ def join_hidden(
             continue
         surface = plane[0] * (gx + x0) + plane[1] * (gy + y0) + plane[2]
         above = on_segment & has & (zg <= surface - p.join_min_above_mm)
-        level = on_segment & has & (np.abs(zg - surface) <= p.join_max_step_mm)
-        if np.count_nonzero(has & ~above & ~level) > MAX_CONTRADICTING * n_gap:
+        on_plane = on_segment & has & (np.abs(zg - surface) <= p.join_max_step_mm)
+        if np.count_nonzero(has & ~above & ~on_plane) > MAX_CONTRADICTING * n_gap:
             continue
         n_above = np.count_nonzero(above)
         if n_above < MIN_COVERED * n_gap and n_depthless < MIN_DEPTHLESS * n_gap:
