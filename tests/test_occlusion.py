@@ -13,7 +13,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from wastseg import pipeline
-from wastseg.occlusion import join_hidden, join_occluded
+from wastseg.labels import label_stats
+from wastseg.occlusion import _boxes, _scan, join_hidden, join_occluded
 from wastseg.params import Params, RefineParams
 from wastseg.types import Frame, Intrinsics
 
@@ -222,6 +223,21 @@ def test_hidden_joins_coarsen_the_partition(seed: int, n_labels: int, spread: fl
     assert (out <= labels).all()
     for j in np.unique(labels[labels > 0]):
         assert np.unique(out[labels == j]).size == 1
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**16), n_labels=st.integers(1, 8), h=st.integers(1, 40))
+def test_the_scan_gives_the_boxes_and_counts_of_label_stats(seed, n_labels, h) -> None:
+    """join_hidden takes boxes and pixel counts from its own pass (with the contacts, rows
+    and plane sums) instead of a second one: they are label_stats' for every label."""
+    rng = np.random.default_rng(seed)
+    labels = rng.integers(0, n_labels + 1, (h, 37)).astype(np.int32)
+    labels[rng.random(labels.shape) < 0.5] = 0
+    n = int(labels.max()) + 1
+    _, lo, hi, _, count = _scan(labels, np.ones(labels.shape), n)
+    boxes, moments = label_stats(labels)
+    assert np.array_equal(_boxes(lo, hi)[1:], boxes[1:n])
+    assert np.array_equal(count[1:], moments[1:n, 0])
 
 
 def test_pipeline_joins_the_ends_of_a_brick_under_a_stone() -> None:

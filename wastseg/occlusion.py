@@ -302,7 +302,8 @@ def join_hidden(
     if p.hidden_max_gap_ratio <= 0:
         return out
     n = int(out.max()) + 1
-    contact, lo, hi, normal, count, boxes = _scan(out, z, n)
+    contact, lo, hi, normal, count = _scan(out, z, n)
+    boxes = _boxes(lo, hi)
     big = [int(v) for v in np.flatnonzero(count >= p.hidden_min_px) if v > 0]
     if len(big) < 2:
         return out
@@ -423,28 +424,22 @@ def _scan(labels, depth, n):
     """In one pass: how many 8-neighbour pixel pairs each two labels share ((n, n) int32,
     symmetric), each label's first and last column per row ((n, H) int32, -1 where the row
     has none), the normal equations of a plane z = cx x + cy y + c0 over its pixels with
-    depth ((n, 9) float64: count, sums of x, y, z, xx, xy, yy, xz, yz), each label's pixel
-    count ((n,) int64) and its box ((n, 4) int64, ``(y0, y1, x0, x1)`` half-open, zeros for
-    absent labels)."""
+    depth ((n, 9) float64: count, sums of x, y, z, xx, xy, yy, xz, yz) and each label's pixel
+    count ((n,) int64)."""
     h, w = labels.shape
     contact = np.zeros((n, n), np.int32)
     lo = np.full((n, h), -1, np.int32)
     hi = np.full((n, h), -1, np.int32)
     normal = np.zeros((n, 9), np.float64)
     count = np.zeros(n, np.int64)
-    boxes = np.zeros((n, 4), np.int64)
     for y in range(h):
         for x in range(w):
             a = labels[y, x]
             if a == 0:
                 continue
-            if count[a] == 0:
-                boxes[a, 0], boxes[a, 2], boxes[a, 3] = y, x, x + 1
             count[a] += 1
-            boxes[a, 1] = y + 1
             if hi[a, y] < 0:
                 lo[a, y] = x
-                boxes[a, 2] = min(boxes[a, 2], x)
             hi[a, y] = x
             # the 8-neighbourhood, each pair once: right, and the three below
             if x + 1 < w:
@@ -469,10 +464,25 @@ def _scan(labels, depth, n):
                 normal[a, 6] += y * y
                 normal[a, 7] += x * d
                 normal[a, 8] += y * d
-        for k in range(n):
-            if hi[k, y] >= 0:
-                boxes[k, 3] = max(boxes[k, 3], hi[k, y] + 1)
-    return contact, lo, hi, normal, count, boxes
+    return contact, lo, hi, normal, count
+
+
+def _boxes(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Each label's box ((n, 4) int64, ``(y0, y1, x0, x1)`` half-open, zeros for absent
+    labels) from its first and last column per row (:func:`_scan`)."""
+    rows = hi >= 0
+    h = rows.shape[1]
+    boxes = np.stack(
+        [
+            rows.argmax(axis=1),
+            h - rows[:, ::-1].argmax(axis=1),
+            np.where(rows, lo, np.iinfo(np.int32).max).min(axis=1),
+            hi.max(axis=1) + 1,
+        ],
+        axis=1,
+    ).astype(np.int64)
+    boxes[~rows.any(axis=1)] = 0
+    return boxes
 
 
 def _pair_planes(
