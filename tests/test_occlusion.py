@@ -11,6 +11,7 @@ import pytest
 from flat_belt import flat_belt
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from partition import assert_coarsens
 
 from wastseg import pipeline
 from wastseg.labels import label_stats
@@ -219,10 +220,7 @@ def test_hidden_joins_coarsen_the_partition(seed: int, n_labels: int, spread: fl
     depth = np.where(labels > 0, 1150.0 - spread * rng.random(labels.shape), BELT_MM)
     depth[rng.random(labels.shape) < 0.05] = 0.0
     out = join_hidden(labels, depth, FX, dataclasses.replace(P, hidden_min_px=50))
-    assert np.array_equal(out > 0, labels > 0)
-    assert (out <= labels).all()
-    for j in np.unique(labels[labels > 0]):
-        assert np.unique(out[labels == j]).size == 1
+    assert_coarsens(labels, out)
 
 
 @settings(max_examples=60, deadline=None)

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from partition import assert_coarsens
 
 from wastseg.params import Params, RefineParams
 from wastseg.relabel import refine
@@ -134,7 +135,4 @@ def test_the_result_coarsens_the_input_partition(seed: int, n_labels: int, step:
     edges = rng.random((H, W)) < 0.05
     depth = np.where(labels > 0, 1150.0 - step * (labels % 2), BELT_MM)
     out = merge_surfaces(labels, edges, depth, FOCAL, P)
-    assert np.array_equal(out > 0, labels > 0)
-    assert (out <= labels).all()
-    for j in np.unique(labels[labels > 0]):
-        assert np.unique(out[labels == j]).size == 1
+    assert_coarsens(labels, out)

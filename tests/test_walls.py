@@ -10,6 +10,7 @@ import pytest
 from flat_belt import flat_belt
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from partition import assert_coarsens
 
 from wastseg import pipeline
 from wastseg.params import Params, RefineParams
@@ -127,10 +128,7 @@ def test_the_result_coarsens_the_input_partition(seed: int, n_labels: int, step:
     depth = np.where(labels > 0, TOP_MM + step * rng.random((H, W)), BELT_MM)
     depth[rng.random((H, W)) < 0.05] = 0.0
     out = merge_walls(labels, depth, CAMERA, P)
-    assert np.array_equal(out > 0, labels > 0)
-    assert (out <= labels).all()
-    for j in np.unique(labels[labels > 0]):
-        assert np.unique(out[labels == j]).size == 1
+    assert_coarsens(labels, out)
 
 
 def test_pipeline_gives_a_brick_its_side_face() -> None:
