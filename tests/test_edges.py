@@ -3,7 +3,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from wastseg.edges import contour_mask, depth_edges, estimate_noise_mm, inner_edges
+from wastseg.edges import (
+    CREASE_STEP_MARGIN,
+    contour_mask,
+    crease_radius_px,
+    depth_edges,
+    estimate_noise_mm,
+    estimate_step_mm,
+    inner_edges,
+)
 from wastseg.params import EdgeParams
 from wastseg.types import Intrinsics
 
@@ -80,6 +88,72 @@ def test_normal_edges_find_a_concave_crease_only() -> None:
     both = EdgeParams(method="step", normal_edges=True, concave_only=False)
     assert depth_edges(_roof(valley=False), _mask(), KF, both).any()
     assert not depth_edges(_roof(valley=True), _mask(), KF, STEP).any()  # no step in a crease
+
+
+#: A coarse structured-light sensor: fx 540 px, baseline 75 mm, disparity in 1/4 px steps
+#: (12 mm between depth values at 1.4 m; docs/synth/coarse_sensor.toml).
+KC = Intrinsics(540.0, 540.0, 39.5, 29.5, W, H)
+FB = 540.0 * 0.075  # px * m
+
+
+def _coarse(z: np.ndarray, seed: int, noise_px: float = 0.06, steps: int = 4) -> np.ndarray:
+    """What the coarse sensor reads of the true depth ``z`` (m): disparity noise, then the
+    disparity quantised to 1 / ``steps`` px, then depth on a 1 mm grid."""
+    rng = np.random.default_rng(seed)
+    d = np.round((FB / z + noise_px * rng.standard_normal(z.shape)) * steps) / steps
+    return (np.round(FB / d * 1000) / 1000).astype(np.float32)
+
+
+def _tilted(slope: float, z0: float = 1.4) -> np.ndarray:
+    x = np.arange(W, dtype=np.float64)
+    return np.tile(z0 + x * (z0 / KC.fx) * slope, (H, 1))
+
+
+@pytest.mark.parametrize("slope", [0.0, 0.3])
+def test_the_depth_step_estimate_finds_the_sensors_quantisation(slope: float) -> None:
+    d = _coarse(_tilted(slope), seed=1)
+    step, median = estimate_step_mm(d, _mask() > 0)
+    q = (median / 1000) ** 2 / (FB * 4) * 1000  # z^2 / (f b s), mm
+    assert 11.5 < q < 13 and step == pytest.approx(q, rel=0.05)
+    # a sensor finer than the millimetre grid: about 1 mm
+    fine = (_tilted(0.3) + 0.002 * np.random.default_rng(2).standard_normal((H, W))).astype(
+        np.float32
+    )
+    assert estimate_step_mm(fine, _mask() > 0)[0] == pytest.approx(1.0, abs=0.15)
+    # too few pixels, and a wrong shape
+    assert estimate_step_mm(d, np.zeros((H, W), bool)) == (0.0, 0.0)
+    with pytest.raises(ValueError, match=r"`mask` \(shape \(60, 79\)\) must have the shape"):
+        estimate_step_mm(d, np.ones((H, W - 1), bool))
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_coarse_sensors_depth_steps_make_no_creases(seed: int) -> None:
+    d = _coarse(_tilted(0.1), seed)
+    p = EdgeParams()
+    step, median = estimate_step_mm(d, _mask() > 0)
+    want = int(np.ceil(CREASE_STEP_MARGIN * step / (median / KC.fx * np.tan(np.radians(50.0)))))
+    assert crease_radius_px(d, _mask() > 0, KC.fx, p) == want == 6
+    # at the fixed 3 px, one step between two noisy levels tilts a slope by 57 deg: creases
+    assert depth_edges(d, _mask(), KC, EdgeParams(normal_radius_adapt=False)).sum() > 100
+    assert not depth_edges(d, _mask(), KC, p).any()
+    # a real valley (two sides 40 deg steep) on the same sensor is still found, where it is
+    x = np.arange(W, dtype=np.float64)
+    valley = np.tile(1.4 - np.abs(x - 40) * (1.4 / KC.fx) * np.tan(np.radians(40.0)), (H, 1))
+    e = depth_edges(_coarse(valley, seed), _mask(), KC, p)
+    assert e[10:50, 40 - want : 41 + want].any(axis=1).all()
+
+
+def test_a_fine_sensor_keeps_the_crease_radius() -> None:
+    p = EdgeParams()
+    assert crease_radius_px(_roof(valley=True), _mask() > 0, KF.fx, p) == p.normal_radius_px
+    fixed = EdgeParams(normal_radius_adapt=False)
+    for valley in (True, False):
+        d = _roof(valley)
+        assert np.array_equal(depth_edges(d, _mask(), KF, p), depth_edges(d, _mask(), KF, fixed))
+    # the radius never shrinks below the parameter, and stops at the largest allowed
+    assert crease_radius_px(_roof(True), _mask() > 0, KF.fx, EdgeParams(normal_radius_px=8)) == 8
+    d = _coarse(_tilted(0.3), seed=0, steps=1)  # whole-pixel disparities: 48 mm steps
+    assert crease_radius_px(d, _mask() > 0, KC.fx, p) == 10
 
 
 def test_thin_edges_are_thinner() -> None:

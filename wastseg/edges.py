@@ -38,6 +38,8 @@ Examples
 
 from __future__ import annotations
 
+import dataclasses
+
 import cv2
 import numpy as np
 from numba import njit
@@ -59,6 +61,15 @@ CREASE_LOW = 0.6
 #: A bend is skipped (left 0) below this share of the weak crease level's tangent: far from
 #: the level, so rounding in the arctangent cannot move it across.
 PRUNE_MARGIN = 0.999
+#: Crease radius: one depth step of the sensor may tilt a slope by at most
+#: 1 / CREASE_STEP_MARGIN of the strong crease's (:func:`crease_radius_px`).
+CREASE_STEP_MARGIN = 1.5
+#: Crease radius: the widest the sensor's depth step may make it (px).
+MAX_CREASE_RADIUS_PX = 10
+#: Depth-step estimate: histogram range (mm; deeper pixels are not counted) and the fewest
+#: masked pixels with depth it needs.
+STEP_HIST_MM = 20000
+MIN_STEP_SAMPLES = 500
 #: Directions (dy, dx) of the 1-D detectors.
 DIRS = np.array([[0, 1], [1, 0], [1, 1], [1, -1]], np.int64)
 
@@ -96,6 +107,10 @@ def depth_edges(
     """
     depth, local = _validate(depth, local_masks, intrinsics)
     out = np.zeros(depth.shape, bool)
+    if p.normal_edges and p.normal_radius_adapt:
+        radius = crease_radius_px(depth, local, intrinsics.fx, p)
+        if radius != p.normal_radius_px:
+            p = dataclasses.replace(p, normal_radius_px=radius)
     pad = 2 * max(p.step_radius_px, p.normal_radius_px) + int(np.ceil(3 * p.smooth_px)) + 1
     box = nonzero_box(local, pad)
     if box is None:
@@ -291,6 +306,125 @@ def _fill_from_blur(d, valid, mask, num, den):
                 else:
                     left += 1
     return left
+
+
+def estimate_step_mm(depth: np.ndarray, mask: np.ndarray) -> tuple[float, float]:
+    """The depth sensor's resolution (mm between neighbouring depth values) and the median
+    depth inside ``mask``.
+
+    A structured-light or stereo sensor measures disparity in steps of a fraction of a pixel,
+    so its depths take discrete values ``z^2 / (f b s)`` apart (``s`` the sub-pixel steps).
+    Over the central 80 % of the masked depths (P10..P90, on a 1 mm grid, every other row),
+    every value the sensor can give occurs; the step is that range divided by the number of values that occur,
+    less one. A sensor finer than the millimetre grid answers about 1.
+
+    Parameters
+    ----------
+    depth : (H, W) float32 ndarray
+        Metres, 0 = invalid.
+    mask : (H, W) bool or integer ndarray
+        Nonzero pixels count (local-mask ids will do).
+
+    Returns
+    -------
+    step_mm, median_mm : float
+        Both 0 when fewer than :data:`MIN_STEP_SAMPLES` masked pixels have depth.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> z = 1.2 + 0.012 * np.floor(np.linspace(0, 10, 64 * 64)).reshape(64, 64)  # 12 mm steps
+    >>> step, median = estimate_step_mm(z.astype(np.float32), np.ones((64, 64), bool))
+    >>> round(step), round(median)
+    (12, 1260)
+    """
+    if np.ndim(depth) != 2 or np.shape(mask) != np.shape(depth):
+        raise ValueError(
+            f"`mask` (shape {np.shape(mask)}) must have the shape of the 2-D `depth` "
+            f"(shape {np.shape(depth)})"
+        )
+    mask = np.asarray(mask)
+    if mask.dtype != np.bool_ and not np.issubdtype(mask.dtype, np.integer):
+        mask = mask.astype(bool)
+    step, median = _depth_levels(np.asarray(depth, np.float32), mask)
+    return float(step), float(median)
+
+
+def crease_radius_px(depth: np.ndarray, mask: np.ndarray, fx: float, p: EdgeParams) -> int:
+    """The crease detector's radius for this frame: ``p.normal_radius_px``, or more on a coarse
+    sensor.
+
+    The detector compares the metric slopes ``r`` px either side of a pixel. One depth step
+    ``q`` of the sensor inside that window tilts a slope by ``q / (r * pixel)``; where that
+    comes near the strong crease's ``tan(normal_angle_deg)``, every terrace of a quantised
+    surface is a crease. The radius is the least ``r >= p.normal_radius_px`` with
+    ``CREASE_STEP_MARGIN * q / (r * pixel) <= tan(normal_angle_deg)``, at most
+    ``MAX_CREASE_RADIUS_PX``; ``pixel`` is the footprint of a pixel (mm) at the masked median
+    depth (docs/algorithm.md, "Depth edges").
+
+    Parameters
+    ----------
+    depth : (H, W) float32 ndarray
+        Metres, 0 = invalid.
+    mask : (H, W) bool or integer ndarray
+        The foreground (nonzero: the local masks will do).
+    fx : float
+        Focal length in px.
+    p : EdgeParams
+
+    Returns
+    -------
+    int
+    """
+    step, median = estimate_step_mm(depth, mask)
+    r = int(p.normal_radius_px)
+    if step <= 0 or median <= 0 or fx <= 0:
+        return r
+    pixel = median / fx
+    need = CREASE_STEP_MARGIN * step / (pixel * np.tan(np.deg2rad(p.normal_angle_deg)))
+    return int(min(max(r, np.ceil(need - 1e-9)), max(r, MAX_CREASE_RADIUS_PX)))
+
+
+@njit(cache=True, nogil=True)
+def _depth_levels(depth, mask):
+    """(step, median) in mm of the masked valid depths on a 1 mm grid (see
+    :func:`estimate_step_mm`); one pass over every other row into a histogram of 1 mm bins."""
+    h, w = depth.shape
+    counts = np.zeros(STEP_HIST_MM, np.int64)
+    n = 0
+    for y in range(0, h, 2):  # every other row: as good, half the cost
+        for x in range(w):
+            if mask[y, x] != 0:
+                z = depth[y, x]
+                if z > 0:
+                    b = int(z * 1000.0 + 0.5)
+                    if b < STEP_HIST_MM:
+                        counts[b] += 1
+                        n += 1
+    if n < MIN_STEP_SAMPLES:
+        return 0.0, 0.0
+    lo_rank, mid_rank, hi_rank = n // 10, n // 2, n - 1 - n // 10
+    seen = 0
+    lo = mid = hi = -1
+    for b in range(STEP_HIST_MM):
+        c = counts[b]
+        if c == 0:
+            continue
+        if lo < 0 and seen + c > lo_rank:
+            lo = b
+        if mid < 0 and seen + c > mid_rank:
+            mid = b
+        if seen + c > hi_rank:
+            hi = b
+            break
+        seen += c
+    levels = 0
+    for b in range(lo, hi + 1):
+        if counts[b] > 0:
+            levels += 1
+    if levels < 2:
+        return 0.0, float(mid)
+    return (hi - lo) / (levels - 1.0), float(mid)
 
 
 def estimate_noise_mm(depth: np.ndarray, mask: np.ndarray) -> float:

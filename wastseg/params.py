@@ -378,6 +378,11 @@ class EdgeParams(StageParams):
     normal_radius_px: int = param(
         3, min=1, max=10, unit="px", help="surface slopes measured r px either side"
     )
+    normal_radius_adapt: bool = param(
+        True,
+        help="widen the crease radius on a coarse sensor, so that one depth step of its "
+        "quantisation cannot make a crease (beyond the paper)",
+    )
     concave_only: bool = param(True, help="normal edges only where the surface is concave")
     thin: bool = param(
         True, help="step/crease edges: keep only maxima along their direction (1-2 px lines)"
