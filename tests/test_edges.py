@@ -120,6 +120,11 @@ def test_the_depth_step_estimate_finds_the_sensors_quantisation(slope: float) ->
         np.float32
     )
     assert estimate_step_mm(fine, _mask() > 0)[0] == pytest.approx(1.0, abs=0.15)
+    # flat, noise-free boxes show no step of a sensor, only the 50 mm where they meet
+    boxes = np.full((H, W), 1.15, np.float32)
+    boxes[:, 40:] = 1.10
+    assert estimate_step_mm(boxes, _mask() > 0) == (0.0, 1150.0)
+    assert crease_radius_px(boxes, _mask() > 0, KC.fx, EdgeParams()) == 3
     # too few pixels, and a wrong shape
     assert estimate_step_mm(d, np.zeros((H, W), bool)) == (0.0, 0.0)
     with pytest.raises(ValueError, match=r"`mask` \(shape \(60, 79\)\) must have the shape"):
@@ -152,7 +157,7 @@ def test_a_fine_sensor_keeps_the_crease_radius() -> None:
         assert np.array_equal(depth_edges(d, _mask(), KF, p), depth_edges(d, _mask(), KF, fixed))
     # the radius never shrinks below the parameter, and stops at the largest allowed
     assert crease_radius_px(_roof(True), _mask() > 0, KF.fx, EdgeParams(normal_radius_px=8)) == 8
-    d = _coarse(_tilted(0.3), seed=0, steps=1)  # whole-pixel disparities: 48 mm steps
+    d = _coarse(_tilted(0.3), seed=0, steps=2)  # half-pixel disparities: 24 mm steps
     assert crease_radius_px(d, _mask() > 0, KC.fx, p) == 10
 
 

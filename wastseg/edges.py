@@ -70,6 +70,10 @@ MAX_CREASE_RADIUS_PX = 10
 #: masked pixels with depth it needs.
 STEP_HIST_MM = 20000
 MIN_STEP_SAMPLES = 500
+#: Depth-step estimate: only when at least this share of horizontal neighbours differ, by
+#: 1 to STEP_MAX_DIFF_MM mm (:func:`estimate_step_mm`).
+STEP_MIN_SHARE = 0.02
+STEP_MAX_DIFF_MM = 40
 #: Directions (dy, dx) of the 1-D detectors.
 DIRS = np.array([[0, 1], [1, 0], [1, 1], [1, -1]], np.int64)
 
@@ -314,9 +318,12 @@ def estimate_step_mm(depth: np.ndarray, mask: np.ndarray) -> tuple[float, float]
 
     A structured-light or stereo sensor measures disparity in steps of a fraction of a pixel,
     so its depths take discrete values ``z^2 / (f b s)`` apart (``s`` the sub-pixel steps).
-    Over the central 80 % of the masked depths (P10..P90, on a 1 mm grid, every other row),
-    every value the sensor can give occurs; the step is that range divided by the number of values that occur,
-    less one. A sensor finer than the millimetre grid answers about 1.
+    Over the central 80 % of the masked depths (P10..P90 on a 1 mm grid, every other row),
+    every value the sensor can give occurs: the step is that range over the number of values
+    that occur, less one. A sensor finer than the millimetre grid answers about 1. Where fewer
+    than :data:`STEP_MIN_SHARE` of horizontal neighbours differ (by 1 to
+    :data:`STEP_MAX_DIFF_MM` mm), the depths show no step of a sensor (flat, noise-free
+    surfaces differ only where one meets another) and the step is 0.
 
     Parameters
     ----------
@@ -328,15 +335,20 @@ def estimate_step_mm(depth: np.ndarray, mask: np.ndarray) -> tuple[float, float]
     Returns
     -------
     step_mm, median_mm : float
-        Both 0 when fewer than :data:`MIN_STEP_SAMPLES` masked pixels have depth.
+        Both 0 when fewer than :data:`MIN_STEP_SAMPLES` masked pixels have depth; the step
+        alone 0 when the depths show no step.
 
     Examples
     --------
     >>> import numpy as np
-    >>> z = 1.2 + 0.012 * np.floor(np.linspace(0, 10, 64 * 64)).reshape(64, 64)  # 12 mm steps
+    >>> rng = np.random.default_rng(0)  # a table 1.4 m away; fx * baseline = 40.5 px m
+    >>> disparity = 40.5 / 1.4 + 0.06 * rng.standard_normal((64, 64))
+    >>> z = np.round(40.5 / (np.round(disparity * 4) / 4), 3)  # 1/4 px steps, 1 mm grid
     >>> step, median = estimate_step_mm(z.astype(np.float32), np.ones((64, 64), bool))
     >>> round(step), round(median)
-    (12, 1260)
+    (12, 1397)
+    >>> estimate_step_mm(np.full((64, 64), 1.4, np.float32), np.ones((64, 64), bool))
+    (0.0, 1400.0)
     """
     if np.ndim(depth) != 2 or np.shape(mask) != np.shape(depth):
         raise ValueError(
@@ -392,8 +404,12 @@ def _depth_levels(depth, mask):
     h, w = depth.shape
     counts = np.zeros(STEP_HIST_MM, np.int64)
     n = 0
+    pairs = 0
+    small = 0
     for y in range(0, h, 2):  # every other row: as good, half the cost
+        prev = -1
         for x in range(w):
+            b = -1
             if mask[y, x] != 0:
                 z = depth[y, x]
                 if z > 0:
@@ -401,6 +417,14 @@ def _depth_levels(depth, mask):
                     if b < STEP_HIST_MM:
                         counts[b] += 1
                         n += 1
+                    else:
+                        b = -1
+            if b >= 0 and prev >= 0:
+                pairs += 1
+                d = abs(b - prev)
+                if 0 < d <= STEP_MAX_DIFF_MM:
+                    small += 1
+            prev = b
     if n < MIN_STEP_SAMPLES:
         return 0.0, 0.0
     lo_rank, mid_rank, hi_rank = n // 10, n // 2, n - 1 - n // 10
@@ -422,7 +446,7 @@ def _depth_levels(depth, mask):
     for b in range(lo, hi + 1):
         if counts[b] > 0:
             levels += 1
-    if levels < 2:
+    if levels < 2 or small < STEP_MIN_SHARE * pairs:
         return 0.0, float(mid)
     return (hi - lo) / (levels - 1.0), float(mid)
 
