@@ -15,7 +15,7 @@ from partition import assert_coarsens
 
 from wastseg import pipeline
 from wastseg.labels import label_stats
-from wastseg.occlusion import _boxes, _scan, join_hidden, join_occluded
+from wastseg.occlusion import PLANE_INSET_PX, _boxes, _scan, join_hidden, join_occluded
 from wastseg.params import Params, RefineParams
 from wastseg.types import Frame, Intrinsics
 
@@ -177,6 +177,35 @@ def test_ends_meeting_in_a_corner_beside_the_occluder_are_joined() -> None:
     assert out[50, 50] == out[50, 110]
 
 
+def test_a_bent_plank_under_a_brick_is_joined() -> None:
+    """The hull's straight edge spans a plank bowed by 5 px: a crescent of belt up to 5 px
+    wide along its outline is inside the hull, about 10 % of the gap. It is the outline's
+    shape, not belt seen in the hidden middle: a strip narrower than the shave's square."""
+    labels, depth = _scene()
+    for x in range(10, 190):
+        cut = int(np.rint(5 * np.sin(np.pi * (x - 10) / 180)))
+        if cut and labels[59, x] in (1, 3):
+            labels[60 - cut : 60, x], depth[60 - cut : 60, x] = 0, BELT_MM
+    out = join_hidden(labels, depth, FX, P)
+    assert out[50, 20] == out[50, 180] != out[50, 100]
+    # a belt gap as wide as the crescent but across the plank still keeps two planks apart
+    gap = labels.copy()
+    gap[40:60, 120:126], depth[40:60, 120:126] = 0, BELT_MM
+    assert np.array_equal(join_hidden(gap, depth, FX, P), gap)
+
+
+def test_an_end_face_does_not_tilt_a_short_pieces_plane() -> None:
+    """A 20 px stub of the plank beyond the brick with its end face (4 px ramping 25 mm down
+    to the belt, seen in perspective) in its segment: fitted to all its pixels the stub's plane
+    tilts more than MAX_TILT_DEG; fitted to its inner pixels it is the plank's."""
+    labels, depth = _scene()
+    labels[40:60, 140:], depth[40:60, 140:] = 0, BELT_MM
+    labels[40:60, 140:144] = 3
+    depth[40:60, 140:144] = BELT_MM - 25.0 + np.arange(1, 5) * 5.0
+    out = join_hidden(labels, depth, FX, P)
+    assert out[50, 20] == out[50, 130] != out[50, 100]
+
+
 def test_a_hidden_middle_larger_than_the_ends_is_not_joined() -> None:
     """Two stubs 5 px long either side of a 70 px occluder: the hidden part would be 3.5 times
     what shows, more than ``hidden_max_gap_ratio`` (0.6) allows."""
@@ -232,10 +261,26 @@ def test_the_scan_gives_the_boxes_and_counts_of_label_stats(seed, n_labels, h) -
     labels = rng.integers(0, n_labels + 1, (h, 37)).astype(np.int32)
     labels[rng.random(labels.shape) < 0.5] = 0
     n = int(labels.max()) + 1
-    _, lo, hi, _, count = _scan(labels, np.ones(labels.shape), n)
+    depth = rng.uniform(900.0, 1300.0, labels.shape)
+    depth[rng.random(labels.shape) < 0.2] = 0.0
+    _, lo, hi, normal, inner, count = _scan(labels, depth, n, PLANE_INSET_PX)
     boxes, moments = label_stats(labels)
     assert np.array_equal(_boxes(lo, hi)[1:], boxes[1:n])
     assert np.array_equal(count[1:], moments[1:n, 0])
+    # the plane sums, over all pixels with depth and over the inner ones
+    r = PLANE_INSET_PX
+    pad = np.pad(labels, r, constant_values=-1)
+    same = np.ones(labels.shape, bool)
+    for dy, dx in ((-r, 0), (r, 0), (0, -r), (0, r)):
+        same &= pad[r + dy : r + dy + labels.shape[0], r + dx : r + dx + labels.shape[1]] == labels
+    ys, xs = np.mgrid[0 : labels.shape[0], 0 : labels.shape[1]].astype(float)
+    terms = np.stack(
+        [np.ones_like(xs), xs, ys, depth, xs * xs, xs * ys, ys * ys, xs * depth, ys * depth]
+    )
+    for sums, where in ((normal, depth > 0), (inner, (depth > 0) & same)):
+        for a in range(1, n):
+            m = where & (labels == a)
+            assert np.allclose(sums[a], terms[:, m].sum(axis=1))
 
 
 def test_pipeline_joins_the_ends_of_a_brick_under_a_stone() -> None:

@@ -35,12 +35,17 @@ these hold:
 - one plane: a plane fitted to both pieces' depth (over pixel coordinates) lies within
   :data:`MAX_TILT_DEG` of each piece's own plane and leaves each piece's median absolute
   residual within ``join_max_step_mm``, and the pieces' own planes meet within
-  ``join_max_step_mm`` at the gap's centroid;
+  ``join_max_step_mm`` at the gap's centroid; the planes are fitted to the pieces' inner
+  pixels (:data:`PLANE_INSET_PX` from their outlines along rows and columns), where the blur
+  of the outline and a side face seen in perspective do not tilt them (all pixels when fewer
+  than :data:`MIN_PLANE_PX` are inner);
 - hidden, not absent: at most :data:`MAX_CONTRADICTING` of the gap has depth that contradicts
   the plane (belt, or a segment neither on the plane within ``join_max_step_mm`` nor at least
-  ``join_min_above_mm`` above it), and at least :data:`MIN_COVERED` of it lies on segments at
-  least ``join_min_above_mm`` above the plane, or at least :data:`MIN_DEPTHLESS` of it has no
-  depth (a dropout strip across a plank).
+  ``join_min_above_mm`` above it), counted after an opening by the shave's square (belt seen
+  in the hidden middle is a region; a strip narrower than the shave along the pieces' outline,
+  where the hull's straight edge spans a slightly bent or ragged one, is not), and at least
+  :data:`MIN_COVERED` of it lies on segments at least ``join_min_above_mm`` above the plane,
+  or at least :data:`MIN_DEPTHLESS` of it has no depth (a dropout strip across a plank).
 """
 
 from __future__ import annotations
@@ -81,6 +86,9 @@ MIN_COVERED: Final = 0.5
 MIN_DEPTHLESS: Final = 0.8
 #: join_hidden: fewest pixels with depth a piece needs for the plane test.
 MIN_PLANE_PX: Final = 20
+#: join_hidden: a piece's plane is fitted to the pixels whose neighbours this many px away
+#: along the row and the column (all four) carry the same label.
+PLANE_INSET_PX: Final = 3
 #: join_hidden: largest angle between a piece's own plane and the two pieces' plane.
 MAX_TILT_DEG: Final = 15.0
 
@@ -302,7 +310,8 @@ def join_hidden(
     if p.hidden_max_gap_ratio <= 0:
         return out
     n = int(out.max()) + 1
-    contact, lo, hi, normal, count = _scan(out, z, n)
+    contact, lo, hi, normal, inner, count = _scan(out, z, n, PLANE_INSET_PX)
+    normal = np.where(inner[:, :1] >= MIN_PLANE_PX, inner, normal)
     boxes = _boxes(lo, hi)
     big = [int(v) for v in np.flatnonzero(count >= p.hidden_min_px) if v > 0]
     if len(big) < 2:
@@ -322,6 +331,15 @@ def join_hidden(
 
     shave = np.ones((2 * HULL_SHAVE_PX + 1,) * 2, np.uint8)
     hulls: dict[int, np.ndarray] = {}
+
+    def solid(where: np.ndarray, gy: np.ndarray, gx: np.ndarray, shape: tuple) -> int:
+        """How many of the gap pixels ``where`` selects remain after an opening by the
+        shave's square."""
+        if not where.any():
+            return 0
+        img = np.zeros(shape, np.uint8)
+        img[gy[where], gx[where]] = 1
+        return int(np.count_nonzero(cv2.morphologyEx(img, cv2.MORPH_OPEN, shave)))
 
     def hull_of(lab: int) -> np.ndarray:
         if lab not in hulls:
@@ -380,7 +398,9 @@ def join_hidden(
         crop = out[y0:y1, x0:x1]
         filled = np.zeros(crop.shape, np.uint8)
         cv2.fillConvexPoly(filled, hull - np.array([x0, y0], np.int32), 1)
-        gap = cv2.erode(filled, shave).view(bool) & (crop != a) & (crop != b)
+        # outside the crop is outside the hull: the shave reaches the hull's sides on the box
+        shaved = cv2.erode(filled, shave, borderType=cv2.BORDER_CONSTANT, borderValue=0)
+        gap = shaved.view(bool) & (crop != a) & (crop != b)
         gy, gx = np.nonzero(gap)
         n_gap = gy.size
         if n_gap == 0 or n_gap > max_gap:
@@ -390,7 +410,7 @@ def join_hidden(
         on_segment = crop[gy, gx] > 0
         # plane-free first: belt with depth in the gap contradicts whatever the plane
         n_segment = np.count_nonzero(has & on_segment)
-        if np.count_nonzero(has) - n_segment > MAX_CONTRADICTING * n_gap:
+        if solid(has & ~on_segment, gy, gx, crop.shape) > MAX_CONTRADICTING * n_gap:
             continue
         n_depthless = n_gap - np.count_nonzero(has)
         if n_segment < MIN_COVERED * n_gap and n_depthless < MIN_DEPTHLESS * n_gap:
@@ -408,7 +428,7 @@ def join_hidden(
         surface = plane[0] * (gx + x0) + plane[1] * (gy + y0) + plane[2]
         above = on_segment & has & (zg <= surface - p.join_min_above_mm)
         on_plane = on_segment & has & (np.abs(zg - surface) <= p.join_max_step_mm)
-        if np.count_nonzero(has & ~above & ~on_plane) > MAX_CONTRADICTING * n_gap:
+        if solid(has & ~above & ~on_plane, gy, gx, crop.shape) > MAX_CONTRADICTING * n_gap:
             continue
         n_above = np.count_nonzero(above)
         if n_above < MIN_COVERED * n_gap and n_depthless < MIN_DEPTHLESS * n_gap:
@@ -420,17 +440,19 @@ def join_hidden(
 
 
 @njit(cache=True, nogil=True)
-def _scan(labels, depth, n):
+def _scan(labels, depth, n, inset):
     """In one pass: how many 8-neighbour pixel pairs each two labels share ((n, n) int32,
     symmetric), each label's first and last column per row ((n, H) int32, -1 where the row
     has none), the normal equations of a plane z = cx x + cy y + c0 over its pixels with
-    depth ((n, 9) float64: count, sums of x, y, z, xx, xy, yy, xz, yz) and each label's pixel
-    count ((n,) int64)."""
+    depth ((n, 9) float64: count, sums of x, y, z, xx, xy, yy, xz, yz), the same over its
+    inner pixels with depth (the four pixels ``inset`` px away along the row and the column
+    carry its label) and each label's pixel count ((n,) int64)."""
     h, w = labels.shape
     contact = np.zeros((n, n), np.int32)
     lo = np.full((n, h), -1, np.int32)
     hi = np.full((n, h), -1, np.int32)
     normal = np.zeros((n, 9), np.float64)
+    inner = np.zeros((n, 9), np.float64)
     count = np.zeros(n, np.int64)
     for y in range(h):
         for x in range(w):
@@ -454,17 +476,20 @@ def _scan(labels, depth, n):
                         contact[a, b] += 1
                         contact[b, a] += 1
             d = np.float64(depth[y, x])
-            if d > 0:  # NaN compares false
-                normal[a, 0] += 1.0
-                normal[a, 1] += x
-                normal[a, 2] += y
-                normal[a, 3] += d
-                normal[a, 4] += x * x
-                normal[a, 5] += x * y
-                normal[a, 6] += y * y
-                normal[a, 7] += x * d
-                normal[a, 8] += y * d
-    return contact, lo, hi, normal, count
+            if not d > 0:  # NaN compares false
+                continue
+            xf, yf = np.float64(x), np.float64(y)
+            terms = (1.0, xf, yf, d, xf * xf, xf * yf, yf * yf, xf * d, yf * d)
+            for k in range(9):
+                normal[a, k] += terms[k]
+            if (
+                inset <= y < h - inset and inset <= x < w - inset
+                and labels[y - inset, x] == a and labels[y + inset, x] == a
+                and labels[y, x - inset] == a and labels[y, x + inset] == a
+            ):  # fmt: skip
+                for k in range(9):
+                    inner[a, k] += terms[k]
+    return contact, lo, hi, normal, inner, count
 
 
 def _boxes(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
