@@ -111,14 +111,22 @@ def depth_edges(
     """
     depth, local = _validate(depth, local_masks, intrinsics)
     out = np.zeros(depth.shape, bool)
+    tight = nonzero_box(local, 0)
+    if tight is None:
+        return out
     if p.normal_edges and p.normal_radius_adapt:
-        radius = crease_radius_px(depth, local, intrinsics.fx, p)
+        y0, y1, x0, x1 = tight
+        radius = crease_radius_px(depth[y0:y1, x0:x1], local[y0:y1, x0:x1], intrinsics.fx, p)
         if radius != p.normal_radius_px:
             p = dataclasses.replace(p, normal_radius_px=radius)
     pad = 2 * max(p.step_radius_px, p.normal_radius_px) + int(np.ceil(3 * p.smooth_px)) + 1
-    box = nonzero_box(local, pad)
-    if box is None:
-        return out
+    h, w = depth.shape
+    box = (
+        max(0, tight[0] - pad),
+        min(h, tight[1] + pad),
+        max(0, tight[2] - pad),
+        min(w, tight[3] + pad),
+    )
     crop = (slice(box[0], box[1]), slice(box[2], box[3]))
     loc = np.ascontiguousarray(local[crop])
     mask = loc > 0
