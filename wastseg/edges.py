@@ -21,8 +21,11 @@ With ``normal_edges`` (beyond the paper), pixels where the surface bends by more
 ``normal_angle_deg`` between the two sides (the angle between the 1-D slopes ``r`` pixels to
 either side, in metric units: LCCP's normal discontinuity along four directions) are edges too;
 ``concave_only`` keeps only valleys (the junction of two touching or stacked objects is concave,
-an object's own ridges are convex). Hole pixels (depth 0) never create edges: depth is filled
-from valid neighbours first, and a detector sample that falls on an unfilled hole is skipped.
+an object's own ridges are convex). With ``normal_radius_adapt`` the radius grows on a coarse
+sensor, so that one step of its depth quantisation cannot make a crease
+(:func:`crease_radius_px`, from the frame's own depths: :func:`estimate_step_mm`). Hole pixels
+(depth 0) never create edges: depth is filled from valid neighbours first, and a detector
+sample that falls on an unfilled hole is skipped.
 
 Examples
 --------
