@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -76,6 +77,28 @@ def test_info_text(rec):
     assert "compression   zstd" in out
     assert "profile       ros2" in out
     assert "(0.165 s)" in out
+    assert "depth step    - (too few pixels with depth in frame 0)" in out  # 32 x 24 px
+
+
+def test_info_reports_the_sensors_depth_step(tmp_path):
+    """A coarse sensor (disparity in 1/4 px, fx * baseline = 40.5 px m) 1.4 m above a table:
+    12 mm between depth values, and the crease radius the edges take for it."""
+    k = Intrinsics(540.0, 540.0, 39.5, 29.5, 80, 60)
+    rng = np.random.default_rng(0)
+    frames = []
+    for i in range(2):
+        disparity = 40.5 / 1.4 + 0.06 * rng.standard_normal((60, 80))
+        depth = np.round(40.5 / (np.round(disparity * 4) / 4), 3).astype(np.float32)
+        frames.append(Frame(np.zeros((60, 80, 3), np.uint8), depth, k, 10**18 + i * 33_000_000))
+    path = write_recording(tmp_path / "coarse.mcap", frames, color_format="png")
+    p = run(path)
+    assert p.returncode == 0, p.stderr
+    line = next(x for x in p.stdout.splitlines() if x.startswith("depth step"))
+    m = re.fullmatch(r"depth step    (\d+\.\d) mm at 1\.40 m \(frame 0\); creases over 6 px", line)
+    assert m and 11.5 <= float(m[1]) <= 12.7, line
+    d = json.loads(run(path, "--json").stdout)["depth_step"]
+    assert d["frame"] == 0 and d["crease_radius_px"] == 6 and 1390 <= d["at_depth_mm"] <= 1410
+    assert d["step_mm"] == pytest.approx(float(m[1]), abs=0.05)
 
 
 def test_info_json(rec):

@@ -8,8 +8,10 @@ import json
 import sys
 import warnings
 
-from wastseg.errors import RecordingWarning
+from wastseg.edges import crease_radius_px, estimate_step_mm
+from wastseg.errors import RecordingError, RecordingWarning
 from wastseg.io.recording import Recording, RecordingInfo, open_recording
+from wastseg.params import EdgeParams
 from wastseg.types import NS_PER_S
 
 EXIT_PROBLEMS = 1
@@ -20,7 +22,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         "info",
         help="describe a recording (topics, frames, intrinsics, ground truth)",
         description="Describe an MCAP recording: topics, schemas, encodings, frame count, "
-        "resolution, duration, intrinsics, compression and ground truth. With --check, decode "
+        "resolution, duration, intrinsics, the depth sensor's step between depth values "
+        "(measured on the first frame, with the crease radius the edges take for it), "
+        "compression and ground truth. With --check, decode "
         "every frame and list each problem on one line (exit status 1 if there is any).",
     )
     p.add_argument("recording", metavar="REC", help="an .mcap file")
@@ -62,14 +66,16 @@ def run(args: argparse.Namespace) -> int:
                 warnings.simplefilter("ignore", RecordingWarning)  # listed as problems instead
                 problems = rec.check()
         info = rec.info
+        step = depth_step(rec)
         if args.json:
             d = info.to_dict()
+            d["depth_step"] = step
             if problems is not None:
                 d["problems"] = problems
             json.dump(d, sys.stdout, indent=2)
             sys.stdout.write("\n")
         else:
-            sys.stdout.write(format_info(info, rec))
+            sys.stdout.write(format_info(info, rec, step))
             if problems is not None:
                 sys.stdout.write(format_problems(problems, len(rec)))
     return EXIT_PROBLEMS if problems else 0
@@ -90,8 +96,48 @@ def _time(ns: int | None) -> str:
     return t.isoformat(timespec="milliseconds").replace("+00:00", "Z")
 
 
-def format_info(info: RecordingInfo, rec: Recording) -> str:
-    """The person-readable description ``wastseg info`` prints."""
+def depth_step(rec: Recording) -> dict | None:
+    """The depth sensor's step between neighbouring depth values, measured on the first
+    frame that decodes (:func:`wastseg.edges.estimate_step_mm` over its pixels with depth; 0
+    and 0 when it has too few), and the crease radius the default edge parameters take for it;
+    None when none of the first three frames decodes."""
+    for i in range(min(len(rec), 3)):
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RecordingWarning)
+                frame = rec[i]
+        except RecordingError:
+            continue
+        valid = frame.depth > 0
+        step, median = estimate_step_mm(frame.depth, valid)
+        return {
+            "frame": i,
+            "step_mm": round(step, 2),
+            "at_depth_mm": round(median, 1),
+            "crease_radius_px": crease_radius_px(
+                frame.depth, valid, frame.intrinsics.fx, EdgeParams()
+            ),
+        }
+    return None
+
+
+def _step_line(step: dict | None) -> str:
+    if step is None:
+        return "depth step    - (no frame decodes)"
+    if step["at_depth_mm"] <= 0:
+        return f"depth step    - (too few pixels with depth in frame {step['frame']})"
+    where = f"at {step['at_depth_mm'] / 1000:.2f} m (frame {step['frame']})"
+    if step["step_mm"] <= 0:
+        return f"depth step    none seen {where}"
+    return (
+        f"depth step    {step['step_mm']:.1f} mm {where}; creases over "
+        f"{step['crease_radius_px']} px"
+    )
+
+
+def format_info(info: RecordingInfo, rec: Recording, step: dict | None = None) -> str:
+    """The person-readable description ``wastseg info`` prints (``step``: :func:`depth_step`,
+    one line more)."""
     k = info.intrinsics
     topic_by_name = {t.topic: t for t in info.topics}
     color, depth = topic_by_name[info.color_topic], topic_by_name[info.depth_topic]
@@ -108,6 +154,8 @@ def format_info(info: RecordingInfo, rec: Recording) -> str:
         f"intrinsics    fx={k.fx:.2f} fy={k.fy:.2f} cx={k.cx:.2f} cy={k.cy:.2f} "
         f"from {info.intrinsics_source}",
     ]
+    if step is not None or len(rec):
+        lines.append(_step_line(step))
     if info.has_ground_truth:
         kinds = ", ".join(f"{n} {kind}" for kind, n in info.scene_kind_counts.items() if n)
         lines.append(
