@@ -332,13 +332,16 @@ def join_hidden(
     shave = np.ones((2 * HULL_SHAVE_PX + 1,) * 2, np.uint8)
     hulls: dict[int, np.ndarray] = {}
 
-    def solid(where: np.ndarray, gy: np.ndarray, gx: np.ndarray, shape: tuple) -> int:
+    def solid(where: np.ndarray, gy: np.ndarray, gx: np.ndarray) -> int:
         """How many of the gap pixels ``where`` selects remain after an opening by the
-        shave's square."""
+        shave's square (on their own box, HULL_SHAVE_PX of empty border round them)."""
         if not where.any():
             return 0
-        img = np.zeros(shape, np.uint8)
-        img[gy[where], gx[where]] = 1
+        sy, sx = gy[where], gx[where]
+        r = HULL_SHAVE_PX
+        y0, x0 = int(sy.min()) - r, int(sx.min()) - r
+        img = np.zeros((int(sy.max()) - y0 + r + 1, int(sx.max()) - x0 + r + 1), np.uint8)
+        img[sy - y0, sx - x0] = 1
         return int(np.count_nonzero(cv2.morphologyEx(img, cv2.MORPH_OPEN, shave)))
 
     def hull_of(lab: int) -> np.ndarray:
@@ -410,7 +413,7 @@ def join_hidden(
         on_segment = crop[gy, gx] > 0
         # plane-free first: belt with depth in the gap contradicts whatever the plane
         n_segment = np.count_nonzero(has & on_segment)
-        if solid(has & ~on_segment, gy, gx, crop.shape) > MAX_CONTRADICTING * n_gap:
+        if solid(has & ~on_segment, gy, gx) > MAX_CONTRADICTING * n_gap:
             continue
         n_depthless = n_gap - np.count_nonzero(has)
         if n_segment < MIN_COVERED * n_gap and n_depthless < MIN_DEPTHLESS * n_gap:
@@ -428,7 +431,7 @@ def join_hidden(
         surface = plane[0] * (gx + x0) + plane[1] * (gy + y0) + plane[2]
         above = on_segment & has & (zg <= surface - p.join_min_above_mm)
         on_plane = on_segment & has & (np.abs(zg - surface) <= p.join_max_step_mm)
-        if solid(has & ~above & ~on_plane, gy, gx, crop.shape) > MAX_CONTRADICTING * n_gap:
+        if solid(has & ~above & ~on_plane, gy, gx) > MAX_CONTRADICTING * n_gap:
             continue
         n_above = np.count_nonzero(above)
         if n_above < MIN_COVERED * n_gap and n_depthless < MIN_DEPTHLESS * n_gap:
@@ -478,18 +481,28 @@ def _scan(labels, depth, n, inset):
             d = np.float64(depth[y, x])
             if not d > 0:  # NaN compares false
                 continue
-            xf, yf = np.float64(x), np.float64(y)
-            terms = (1.0, xf, yf, d, xf * xf, xf * yf, yf * yf, xf * d, yf * d)
-            for k in range(9):
-                normal[a, k] += terms[k]
+            _add_plane_terms(normal, a, x, y, d)
             if (
                 inset <= y < h - inset and inset <= x < w - inset
                 and labels[y - inset, x] == a and labels[y + inset, x] == a
                 and labels[y, x - inset] == a and labels[y, x + inset] == a
             ):  # fmt: skip
-                for k in range(9):
-                    inner[a, k] += terms[k]
+                _add_plane_terms(inner, a, x, y, d)
     return contact, lo, hi, normal, inner, count
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _add_plane_terms(sums, a, x, y, d):
+    """Add pixel (x, y) with depth d to row ``a`` of the plane normal-equation sums."""
+    sums[a, 0] += 1.0
+    sums[a, 1] += x
+    sums[a, 2] += y
+    sums[a, 3] += d
+    sums[a, 4] += x * x
+    sums[a, 5] += x * y
+    sums[a, 6] += y * y
+    sums[a, 7] += x * d
+    sums[a, 8] += y * d
 
 
 def _boxes(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
