@@ -47,7 +47,7 @@ import cv2
 import numpy as np
 from numba import njit
 
-from wastseg.labels import nonzero_box
+from wastseg.labels import grow_box, nonzero_box
 from wastseg.params import EdgeParams
 from wastseg.types import MM_PER_M, Intrinsics
 
@@ -123,13 +123,7 @@ def depth_edges(
         if radius != p.normal_radius_px:
             p = dataclasses.replace(p, normal_radius_px=radius)
     pad = 2 * max(p.step_radius_px, p.normal_radius_px) + int(np.ceil(3 * p.smooth_px)) + 1
-    h, w = depth.shape
-    box = (
-        max(0, tight[0] - pad),
-        min(h, tight[1] + pad),
-        max(0, tight[2] - pad),
-        min(w, tight[3] + pad),
-    )
+    box = grow_box(tight, pad, depth.shape)
     crop = (slice(box[0], box[1]), slice(box[2], box[3]))
     loc = np.ascontiguousarray(local[crop])
     mask = loc > 0

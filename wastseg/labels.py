@@ -67,6 +67,24 @@ def relabel_consecutive(labels: np.ndarray) -> np.ndarray:
     return rank[inverse].reshape(labels.shape)
 
 
+def grow_box(
+    box: tuple[int, int, int, int], pad: int, shape: tuple[int, ...]
+) -> tuple[int, int, int, int]:
+    """A half-open box ``(y0, y1, x0, x1)`` grown by ``pad`` px on every side and clipped to an
+    image of ``shape`` (H, W).
+
+    Examples
+    --------
+    >>> grow_box((2, 3, 3, 4), 1, (5, 6))
+    (1, 4, 2, 5)
+    >>> grow_box((0, 5, 1, 6), 2, (5, 6))
+    (0, 5, 0, 6)
+    """
+    y0, y1, x0, x1 = box
+    h, w = shape[:2]
+    return max(0, y0 - pad), min(h, y1 + pad), max(0, x0 - pad), min(w, x1 + pad)
+
+
 def padded_box(mask: np.ndarray, pad: int) -> tuple[int, int, int, int] | None:
     """Bounding box ``(y0, y1, x0, x1)`` of ``mask`` grown by ``pad`` px and clipped to the
     image (half-open, ready for slicing), or None when ``mask`` is empty.
@@ -81,13 +99,8 @@ def padded_box(mask: np.ndarray, pad: int) -> tuple[int, int, int, int] | None:
     if rows.size == 0:
         return None
     cols = np.flatnonzero(mask.any(axis=0))
-    h, w = mask.shape
-    return (
-        max(0, int(rows[0]) - pad),
-        min(h, int(rows[-1]) + pad + 1),
-        max(0, int(cols[0]) - pad),
-        min(w, int(cols[-1]) + pad + 1),
-    )
+    box = int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1
+    return grow_box(box, pad, mask.shape)
 
 
 def nonzero_box(image: np.ndarray, pad: int) -> tuple[int, int, int, int] | None:
@@ -114,8 +127,7 @@ def nonzero_box(image: np.ndarray, pad: int) -> tuple[int, int, int, int] | None
     y0, y1, x0, x1 = _nonzero_box(np.ascontiguousarray(image))
     if y1 < 0:
         return None
-    h, w = image.shape
-    return max(0, y0 - pad), min(h, y1 + pad + 1), max(0, x0 - pad), min(w, x1 + pad + 1)
+    return grow_box((int(y0), int(y1) + 1, int(x0), int(x1) + 1), pad, image.shape)
 
 
 @njit(cache=True, nogil=True)
