@@ -393,12 +393,26 @@ def crease_radius_px(depth: np.ndarray, mask: np.ndarray, fx: float, p: EdgePara
     -------
     int
     """
-    step, median = estimate_step_mm(depth, mask)
+    return radius_for_step(*estimate_step_mm(depth, mask), fx, p)
+
+
+def radius_for_step(step_mm: float, median_mm: float, fx: float, p: EdgeParams) -> int:
+    """The crease radius of :func:`crease_radius_px` for a depth step already measured
+    (:func:`estimate_step_mm`'s ``step_mm, median_mm``); ``p.normal_radius_px`` when the step
+    or the depth is 0.
+
+    Examples
+    --------
+    >>> from wastseg.params import EdgeParams
+    >>> p = EdgeParams()
+    >>> radius_for_step(12.0, 1400.0, 540.0, p), radius_for_step(4.0, 1200.0, 570.0, p)
+    (6, 3)
+    """
     r = int(p.normal_radius_px)
-    if step <= 0 or median <= 0 or fx <= 0:
+    if step_mm <= 0 or median_mm <= 0 or fx <= 0:
         return r
-    pixel = median / fx
-    need = CREASE_STEP_MARGIN * step / (pixel * np.tan(np.deg2rad(p.normal_angle_deg)))
+    pixel = median_mm / fx
+    need = CREASE_STEP_MARGIN * step_mm / (pixel * np.tan(np.deg2rad(p.normal_angle_deg)))
     return int(min(max(r, np.ceil(need - 1e-9)), max(r, MAX_CREASE_RADIUS_PX)))
 
 

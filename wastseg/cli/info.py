@@ -8,7 +8,7 @@ import json
 import sys
 import warnings
 
-from wastseg.edges import crease_radius_px, estimate_step_mm
+from wastseg.edges import estimate_step_mm, radius_for_step
 from wastseg.errors import RecordingError, RecordingWarning
 from wastseg.io.recording import Recording, RecordingInfo, open_recording
 from wastseg.params import EdgeParams
@@ -114,9 +114,7 @@ def depth_step(rec: Recording) -> dict | None:
             "frame": i,
             "step_mm": round(step, 2),
             "at_depth_mm": round(median, 1),
-            "crease_radius_px": crease_radius_px(
-                frame.depth, valid, frame.intrinsics.fx, EdgeParams()
-            ),
+            "crease_radius_px": radius_for_step(step, median, frame.intrinsics.fx, EdgeParams()),
         }
     return None
 
