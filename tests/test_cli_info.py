@@ -8,8 +8,10 @@ import subprocess
 import sys
 from pathlib import Path
 
+import coarse_sensor
 import numpy as np
 import pytest
+from coarse_sensor import K, coarse
 from mcap.reader import make_reader
 
 from wastseg.io import write_recording
@@ -83,13 +85,11 @@ def test_info_text(rec):
 def test_info_reports_the_sensors_depth_step(tmp_path):
     """A coarse sensor (disparity in 1/4 px, fx * baseline = 40.5 px m) 1.4 m above a table:
     12 mm between depth values, and the crease radius the edges take for it."""
-    k = Intrinsics(540.0, 540.0, 39.5, 29.5, 80, 60)
-    rng = np.random.default_rng(0)
-    frames = []
-    for i in range(2):
-        disparity = 40.5 / 1.4 + 0.06 * rng.standard_normal((60, 80))
-        depth = np.round(40.5 / (np.round(disparity * 4) / 4), 3).astype(np.float32)
-        frames.append(Frame(np.zeros((60, 80, 3), np.uint8), depth, k, 10**18 + i * 33_000_000))
+    table = np.full((coarse_sensor.H, coarse_sensor.W), 1.4)
+    frames = [
+        Frame(np.zeros(table.shape + (3,), np.uint8), coarse(table, i), K, 10**18 + i * 33_000_000)
+        for i in range(2)
+    ]
     path = write_recording(tmp_path / "coarse.mcap", frames, color_format="png")
     p = run(path)
     assert p.returncode == 0, p.stderr

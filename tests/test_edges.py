@@ -2,6 +2,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from coarse_sensor import FB, coarse
+from coarse_sensor import K as KC
 
 from wastseg.edges import (
     CREASE_STEP_MARGIN,
@@ -90,20 +92,6 @@ def test_normal_edges_find_a_concave_crease_only() -> None:
     assert not depth_edges(_roof(valley=True), _mask(), KF, STEP).any()  # no step in a crease
 
 
-#: A coarse structured-light sensor: fx 540 px, baseline 75 mm, disparity in 1/4 px steps
-#: (12 mm between depth values at 1.4 m; docs/synth/coarse_sensor.toml).
-KC = Intrinsics(540.0, 540.0, 39.5, 29.5, W, H)
-FB = 540.0 * 0.075  # px * m
-
-
-def _coarse(z: np.ndarray, seed: int, noise_px: float = 0.06, steps: int = 4) -> np.ndarray:
-    """What the coarse sensor reads of the true depth ``z`` (m): disparity noise, then the
-    disparity quantised to 1 / ``steps`` px, then depth on a 1 mm grid."""
-    rng = np.random.default_rng(seed)
-    d = np.round((FB / z + noise_px * rng.standard_normal(z.shape)) * steps) / steps
-    return (np.round(FB / d * 1000) / 1000).astype(np.float32)
-
-
 def _tilted(slope: float, z0: float = 1.4) -> np.ndarray:
     x = np.arange(W, dtype=np.float64)
     return np.tile(z0 + x * (z0 / KC.fx) * slope, (H, 1))
@@ -111,7 +99,7 @@ def _tilted(slope: float, z0: float = 1.4) -> np.ndarray:
 
 @pytest.mark.parametrize("slope", [0.0, 0.3])
 def test_the_depth_step_estimate_finds_the_sensors_quantisation(slope: float) -> None:
-    d = _coarse(_tilted(slope), seed=1)
+    d = coarse(_tilted(slope), seed=1)
     step, median = estimate_step_mm(d, _mask() > 0)
     q = (median / 1000) ** 2 / (FB * 4) * 1000  # z^2 / (f b s), mm
     assert 11.5 < q < 13 and step == pytest.approx(q, rel=0.05)
@@ -133,7 +121,7 @@ def test_the_depth_step_estimate_finds_the_sensors_quantisation(slope: float) ->
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_a_coarse_sensors_depth_steps_make_no_creases(seed: int) -> None:
-    d = _coarse(_tilted(0.1), seed)
+    d = coarse(_tilted(0.1), seed)
     p = EdgeParams()
     step, median = estimate_step_mm(d, _mask() > 0)
     want = int(np.ceil(CREASE_STEP_MARGIN * step / (median / KC.fx * np.tan(np.radians(50.0)))))
@@ -144,7 +132,7 @@ def test_a_coarse_sensors_depth_steps_make_no_creases(seed: int) -> None:
     # a real valley (two sides 40 deg steep) on the same sensor is still found, where it is
     x = np.arange(W, dtype=np.float64)
     valley = np.tile(1.4 - np.abs(x - 40) * (1.4 / KC.fx) * np.tan(np.radians(40.0)), (H, 1))
-    e = depth_edges(_coarse(valley, seed), _mask(), KC, p)
+    e = depth_edges(coarse(valley, seed), _mask(), KC, p)
     assert e[10:50, 40 - want : 41 + want].any(axis=1).all()
 
 
@@ -157,7 +145,7 @@ def test_a_fine_sensor_keeps_the_crease_radius() -> None:
         assert np.array_equal(depth_edges(d, _mask(), KF, p), depth_edges(d, _mask(), KF, fixed))
     # the radius never shrinks below the parameter, and stops at the largest allowed
     assert crease_radius_px(_roof(True), _mask() > 0, KF.fx, EdgeParams(normal_radius_px=8)) == 8
-    d = _coarse(_tilted(0.3), seed=0, steps=2)  # half-pixel disparities: 24 mm steps
+    d = coarse(_tilted(0.3), seed=0, steps=2)  # half-pixel disparities: 24 mm steps
     assert crease_radius_px(d, _mask() > 0, KC.fx, p) == 10
 
 
