@@ -5,6 +5,7 @@ don't. ``join_occluded`` is the collinear rule for planks, ``join_hidden`` the s
 from __future__ import annotations
 
 import dataclasses
+import warnings
 
 import numpy as np
 import pytest
@@ -141,6 +142,16 @@ def test_a_dropout_strip_across_a_plank_is_a_hidden_middle() -> None:
     depth[20:80, 65:95] = 0.0  # no depth at all between the ends: the sensor lost it
     out = join_hidden(labels, depth, FX, P)
     assert out[50, 50] == out[50, 110]
+
+
+def test_pieces_without_any_depth_are_left_alone_without_a_warning() -> None:
+    labels, depth = _brick_under_stone()
+    depth[labels == 1] = 0.0  # one end's whole depth lost, and the other's, too
+    depth[labels == 3] = 0.0
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a division by a zero depth used to warn here
+        out = join_hidden(labels, depth, FX, P)
+    assert np.array_equal(out, labels)
 
 
 def test_hidden_look_alikes_are_not_joined() -> None:

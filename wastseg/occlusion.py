@@ -535,7 +535,9 @@ def _pair_planes(
     own_b, ok_b = _solve_planes(sb)
     joint, ok = _solve_planes(sa + sb)
     ok &= ok_a & ok_b & (np.minimum(sa[:, 0], sb[:, 0]) >= MIN_PLANE_PX)
-    z_mm = (sa[:, 3] + sb[:, 3]) / np.maximum(sa[:, 0] + sb[:, 0], 1.0)
+    npx = sa[:, 0] + sb[:, 0]
+    # a pair without depth fails above; its stand-in depth only keeps the division finite
+    z_mm = np.where(npx > 0, sa[:, 3] + sb[:, 3], 1.0) / np.maximum(npx, 1.0)
     up = _normal(joint, focal_px, z_mm)
     cos_min = np.cos(np.radians(MAX_TILT_DEG))
     for own in (own_a, own_b):
