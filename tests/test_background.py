@@ -219,18 +219,23 @@ def test_invalid_holes_inside_a_blob_are_filled_others_not(flat_model) -> None:
     inner = box_mask(slice(25, 30), slice(25, 30))  # depth-less, inside the box
     edge = box_mask(slice(35, 50), slice(20, 25))  # depth-less, reaching the belt
     depth[inner | edge] = 0
-    fg = foreground(frame(depth), flat_model, BackgroundParams(rim_fill=False))
+    holes_only = BackgroundParams(rim_fill=False, notch_fill=False)
+    fg = foreground(frame(depth), flat_model, holes_only)
     assert fg.mask[inner].all()
     assert not fg.mask[edge & ~box].any() and not fg.mask[edge & box].any()
     assert not fg.mask[22:38, 57:71].any()  # belt seen through the ring: a real hole, kept
     assert np.isnan(fg.height_mm[inner]).all()
-    no_fill = foreground(frame(depth), flat_model, BackgroundParams(max_hole_px=0, rim_fill=False))
+    no_fill = foreground(frame(depth), flat_model, dataclasses.replace(holes_only, max_hole_px=0))
     assert not no_fill.mask[inner].any()
     # The rim fill gives the open dropout's part on the box to the box (all but its middle
     # column, which has no valid neighbour within 2 px); its part on the belt stays belt.
-    rim = foreground(frame(depth), flat_model, BackgroundParams())
+    rim = foreground(frame(depth), flat_model, BackgroundParams(notch_fill=False))
     assert rim.mask[inner].all() and not rim.mask[22:38, 57:71].any()
     assert rim.mask[edge & box].mean() > 0.7 and not rim.mask[edge & ~box].any()
+    # The notch fill takes the whole dropout: 5 px wide, and its outline is more the box's
+    # (27 px) than the belt's (17 px); depth cannot say where the box ends inside it.
+    notch = foreground(frame(depth), flat_model, BackgroundParams())
+    assert notch.mask[edge].all() and not notch.mask[22:38, 57:71].any()
 
 
 def test_opening_and_min_area_clean_the_local_masks(flat_model) -> None:
@@ -360,6 +365,7 @@ def test_nothing_invalid_is_foreground_unless_an_interior_hole_or_a_rim(
         rim_px=rim_px,
         projector_side=side,
         depthless_min_px=0,
+        notch_fill=False,  # reaches past rim_px by design (tests/test_notches.py)
     )
     plain = foreground(frame(depth), flat_model, dataclasses.replace(p, rim_fill=False))
     bad = plain.mask & (depth == 0)

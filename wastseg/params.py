@@ -234,6 +234,25 @@ class BackgroundParams(StageParams):
     rim_px: int = param(
         3, min=1, max=10, unit="px", help="boundary: depth-less pixels this close to a blob"
     )
+    notch_fill: bool = param(
+        True,
+        help="boundary: a thick depth-less region on one blob's edge, outlined more by the blob "
+        "than by the belt and not its projector shadow, joins it (beyond the paper)",
+    )
+    notch_min_share: float = param(
+        0.5,
+        min=0.0,
+        max=0.95,
+        step=0.05,
+        help="boundary: a notch's outline is its blob's for more than this share",
+    )
+    notch_max_px: int = param(
+        1500,
+        min=1,
+        max=100000,
+        unit="px",
+        help="boundary: largest depth-less region taken as a notch",
+    )
     dropout_fill: bool = param(
         False,
         help="boundary: depth-less regions on a blob's edge join it where their colour is the "
@@ -768,6 +787,7 @@ PAPER_PRESET: Final[dict[str, Any]] = {
     "background.low_height_mm": 8.0,
     "background.edge_refine": False,
     "background.rim_fill": False,
+    "background.notch_fill": False,
     "background.min_raised_area_px": 0,
     "background.depthless_min_px": 0,
     "slic.depth_weight": 0.0,

@@ -20,9 +20,11 @@ NaN where it is unknown, and a high and a low threshold per pixel. From there:
 6. rim fill (``p.rim_fill``): depth-less pixels within ``p.rim_px`` of a blob join it by the
    vote of their valid neighbours, unless the projector-shadow geometry puts them on the belt
    (:func:`fill_rim`); no blob is merged, the numbering stays in raster order;
-7. dropout fill (``p.dropout_fill``): a depth-less region on one blob's edge joins the blob
+7. notch fill (``p.notch_fill``): a thick depth-less region on one blob's edge, outlined
+   mostly by the blob and not its projector shadow, joins the blob (:func:`fill_notches`);
+8. dropout fill (``p.dropout_fill``): a depth-less region on one blob's edge joins the blob
    where its colour is nearer the blob's than the belt's (:func:`fill_dropouts`);
-8. objects without depth (``p.depthless_min_px``, GMM mode): a large depth-less region away
+9. objects without depth (``p.depthless_min_px``, GMM mode): a large depth-less region away
    from every blob, where the belt model saw depth, is a local mask of its own
    (:func:`add_depthless`); the local masks are renumbered in raster order.
 """
@@ -46,6 +48,7 @@ from wastseg.background._boundary import (
 from wastseg.background._depthless import add_depthless
 from wastseg.background._dropouts import fill_dropouts
 from wastseg.background._gmm import GmmModel
+from wastseg.background._notches import fill_notches
 from wastseg.background._plane import PlaneModel, fit_plane
 from wastseg.errors import BackgroundError
 from wastseg.labels import padded_box
@@ -283,6 +286,17 @@ def _segment(
             frame.depth[crop],
             frame.intrinsics.fx,
             p,
+        )
+    if p.notch_fill and n > 0:
+        labels = fill_notches(
+            labels,
+            height,
+            np.isfinite(hi),
+            frame.depth,
+            frame.intrinsics.fx * p.baseline_m,
+            p.projector_side,
+            p.notch_min_share,
+            p.notch_max_px,
         )
     if p.dropout_fill and n > 0:
         labels = fill_dropouts(
