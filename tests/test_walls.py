@@ -16,7 +16,7 @@ from wastseg import pipeline
 from wastseg.params import Params, RefineParams
 from wastseg.relabel import refine
 from wastseg.types import Frame, Intrinsics
-from wastseg.walls import _far_count, merge_walls
+from wastseg.walls import LOW_REACH, MIN_SPREAD, _far_count, _nearest, merge_walls
 
 H, W = 60, 200
 FX = 575.0
@@ -97,6 +97,83 @@ def test_a_side_without_depth_is_not_looked_at() -> None:
     assert np.array_equal(merge_walls(labels, depth, CAMERA, P), labels)
 
 
+def _leaning_box(lean: float = 0.15, lowest_mm: float = 0.0):
+    """The top of :func:`_box` with a side whose points, seen from above, lie ``lean`` mm
+    outward of the edge per mm below it (the sensor's blur mixes the belt into a side's lower
+    pixels), down to ``lowest_mm`` above the belt: labels, depth, heights above the belt."""
+    labels = np.zeros((H, W), np.int32)
+    depth = np.full((H, W), BELT_MM)
+    labels[15:45, EDGE_COL:180] = 1
+    depth[15:45, EDGE_COL:180] = TOP_MM
+    x_edge = EDGE_COL * TOP_MM / FX
+    u = np.arange(W, dtype=np.float64)
+    # column u sees the point with u z = FX (x_edge - lean drop), z = TOP_MM + drop
+    drop = (FX * x_edge - u * TOP_MM) / (u + lean * FX)
+    side = (u < EDGE_COL) & (drop <= BELT_MM - TOP_MM - lowest_mm)
+    labels[15:45, side] = 2
+    depth[15:45, side] = TOP_MM + drop[side]
+    return labels, depth, BELT_MM - depth
+
+
+def test_a_side_that_leans_with_its_drop_joins_when_heights_are_known() -> None:
+    labels, depth, height = _leaning_box()
+    side = labels == 2
+    offset = EDGE_COL * TOP_MM / FX - np.nonzero(side)[1] * depth[side] / FX
+    assert np.mean(offset > P.wall_max_offset_mm) > 0.4  # the fixed offset refuses it
+    assert np.array_equal(merge_walls(labels, depth, CAMERA, P), labels)
+    joined = merge_walls(labels, depth, CAMERA, P, height)
+    assert np.array_equal(joined, (labels > 0).astype(np.int32))
+    q10, q25, q75 = np.percentile(height[side], [10, 25, 75])
+    assert q10 <= LOW_REACH * 60.0 and q75 - q25 >= MIN_SPREAD * 60.0
+    # the lean allowed is a parameter; 0 is the fixed offset alone
+    upright = dataclasses.replace(P, wall_lean=0.0)
+    assert np.array_equal(merge_walls(labels, depth, CAMERA, upright, height), labels)
+    steep = _leaning_box(lean=0.4)
+    assert np.array_equal(merge_walls(steep[0], steep[1], CAMERA, P, steep[2]), steep[0])
+    # refine passes the heights on
+    assert refine(labels, P, depth_mm=depth, camera=CAMERA, height_mm=height).max() == 1
+
+
+def test_a_leaning_strip_that_stops_halfway_or_a_flat_neighbour_stays_apart() -> None:
+    # a strip of the same lean whose lowest points are 20 mm above the belt: spread enough,
+    # but no side of the top reaching down; the visible edge of something under it
+    labels, depth, height = _leaning_box(lowest_mm=20.0)
+    q10, q25, q75 = np.percentile(height[labels == 2], [10, 25, 75])
+    assert q10 > LOW_REACH * 60.0 and q75 - q25 >= MIN_SPREAD * 60.0
+    assert np.array_equal(merge_walls(labels, depth, CAMERA, P, height), labels)
+    # a sliver 5 mm high reaching 12 mm beyond the edge: low enough and within the lean's
+    # 4 + 0.2 x 55 mm, but flat: a side's heights spread over its drop
+    labels, depth, _ = _box()
+    labels[15:45, :EDGE_COL] = 0
+    labels[15:45, 109:EDGE_COL] = 2
+    depth[15:45, :EDGE_COL] = np.where(labels[15:45, :EDGE_COL] == 2, 1195.0, BELT_MM)
+    offset = EDGE_COL * TOP_MM / FX - np.arange(109, EDGE_COL) * 1195.0 / FX
+    assert 11.0 < offset.max() < 4.0 + 0.2 * 55.0
+    height = BELT_MM - depth
+    assert np.array_equal(merge_walls(labels, depth, CAMERA, P, height), labels)
+    # a flat neighbour 30 mm high reaching 8 mm beyond the edge seen from above: within the
+    # lean's 4 + 0.2 x 30 mm, but its heights bunch at its own top and reach no lower
+    labels, depth, _ = _box()
+    labels[15:45, :EDGE_COL] = 0
+    labels[15:45, 113:EDGE_COL] = 2
+    depth[15:45, :EDGE_COL] = np.where(labels[15:45, :EDGE_COL] == 2, 1170.0, BELT_MM)
+    offset = EDGE_COL * TOP_MM / FX - np.arange(113, EDGE_COL) * 1170.0 / FX
+    assert 7.5 < offset.max() < 4.0 + 0.2 * 30.0
+    height = BELT_MM - depth
+    assert np.array_equal(merge_walls(labels, depth, CAMERA, P, height), labels)
+    with pytest.raises(ValueError, match="shape"):
+        merge_walls(labels, depth, CAMERA, P, height[:-1])
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**16), m=st.integers(1, 50), k=st.integers(1, 30))
+def test_the_nearest_distances_are_the_all_pairs_minimum(seed: int, m: int, k: int) -> None:
+    rng = np.random.default_rng(seed)
+    points, edge = rng.uniform(-30, 30, (m, 2)), rng.uniform(-20, 20, (k, 2))
+    dist = np.sqrt(((points[:, None, :] - edge[None, :, :]) ** 2).sum(-1)).min(1)
+    np.testing.assert_allclose(_nearest(points, edge), dist)
+
+
 def test_off_in_the_paper_preset() -> None:
     assert Params.preset("paper").refine.wall_max_offset_mm == 0.0
     assert P.wall_max_offset_mm > 0
@@ -129,6 +206,8 @@ def test_the_result_coarsens_the_input_partition(seed: int, n_labels: int, step:
     depth[rng.random((H, W)) < 0.05] = 0.0
     out = merge_walls(labels, depth, CAMERA, P)
     assert_coarsens(labels, out)
+    height = np.where(depth > 0, BELT_MM - depth, np.nan)
+    assert_coarsens(labels, merge_walls(labels, depth, CAMERA, P, height))
 
 
 def test_pipeline_gives_a_brick_its_side_face() -> None:

@@ -558,6 +558,14 @@ class RefineParams(StageParams):
         help="side faces: a segment whose points lie, seen from above, within this of its "
         "neighbour's edge is that neighbour's side (0 = off; beyond the paper)",
     )
+    wall_lean: float = param(
+        0.2,
+        min=0.0,
+        max=1.0,
+        step=0.05,
+        help="side faces: a side that hangs from its top's edge to the belt may reach this much "
+        "further out per mm below the edge (0 = the fixed offset only)",
+    )
     wall_max_px: int = param(
         1500, min=0, max=100000, unit="px", help="side faces: largest segment taken as a side"
     )

@@ -126,6 +126,7 @@ def _refine(
     edges: np.ndarray,
     inner: np.ndarray,
     ambiguous: np.ndarray,
+    height: np.ndarray,
     p: Any,
 ) -> tuple[Any, ...]:
     # refine works on the labels' box: the neck support (edges dilated by SUPPORT_RADIUS_PX),
@@ -147,7 +148,8 @@ def _refine(
     k = frame.intrinsics
     focal = 0.5 * (k.fx + k.fy)
     camera = (k.fx, k.fy, k.cx - box[2], k.cy - box[0])
-    out[crop] = refine(relabeled[crop], p, support, depth_mm, edges[crop], focal, camera)
+    height_mm = height[crop] if p.wall_max_offset_mm > 0 and p.wall_lean > 0 else None
+    out[crop] = refine(relabeled[crop], p, support, depth_mm, edges[crop], focal, camera, height_mm)
     return (out,)
 
 
@@ -185,7 +187,7 @@ STAGES: tuple[Stage, ...] = (
         "refine",
         _refine,
         "refine",
-        ("frame", "relabeled", "depth_edges", "inner_edges", "ambiguous"),
+        ("frame", "relabeled", "depth_edges", "inner_edges", "ambiguous", "height"),
         ("labels",),
     ),
     Stage("objects", _objects, None, ("frame", "labels"), ("objects",)),

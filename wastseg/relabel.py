@@ -329,6 +329,7 @@ def refine(
     edges: np.ndarray | None = None,
     focal_px: float | None = None,
     camera: tuple[float, float, float, float] | None = None,
+    height_mm: np.ndarray | None = None,
 ) -> np.ndarray:
     """Give isolated fragments their neighbours' label; split necks and edge pieces; join
     segments of one surface and side faces to their tops; make labels consecutive.
@@ -368,6 +369,9 @@ def refine(
         Focal length in pixels, for one-surface joins; None: no joins.
     camera : (fx, fy, cx, cy), optional
         Pinhole intrinsics in ``labels``' pixel coordinates, for side faces; None: none.
+    height_mm : (H, W) float ndarray, optional
+        Height above the belt in mm (NaN = unknown), for sides that lean
+        (``p.wall_lean``); None: the fixed offset only.
 
     Returns
     -------
@@ -403,7 +407,7 @@ def refine(
     if p.merge_surfaces and edges is not None and depth_mm is not None and focal_px:
         out = merge_surfaces(out, edges, depth_mm, focal_px, p)
     if p.wall_max_offset_mm > 0 and depth_mm is not None and camera is not None:
-        out = merge_walls(out, depth_mm, camera, p)
+        out = merge_walls(out, depth_mm, camera, p, height_mm)
     if p.hidden_max_gap_ratio > 0 and depth_mm is not None and focal_px:
         out = join_hidden(out, depth_mm, focal_px, p)
     return consecutive(out)

@@ -15,6 +15,15 @@ x, y in mm: the camera looks down at the belt), within ``wall_max_offset_mm`` of
 pixel of ``n`` within :data:`BAND_PX` px of ``s``. Joins are transitive; the decisions use the
 segments as they are.
 
+With heights above the belt (``height_mm``) and ``wall_lean > 0``, a segment that fails that
+test is still a side when it hangs from the edge down towards the belt: its points' heights
+reach the lower part of the drop (the lowest tenth at most :data:`LOW_REACH` of the edge's
+height ``H``), spread over it (interquartile range at least :data:`MIN_SPREAD` ``H``: a flat
+neighbour's heights bunch at its own top), and each point lies within ``wall_max_offset_mm +
+wall_lean * (H - h)`` of the edge, ``h`` its own height. The sensor's blur mixes the belt into
+a side's lower pixels, which back-project outwards in proportion to their drop below the edge.
+
+
 Examples
 --------
 >>> import numpy as np
@@ -52,6 +61,10 @@ BAND_PX: Final = 2
 SHARE: Final = 0.9
 #: Fewest side pixels with depth, and fewest band pixels with depth, for a decision.
 MIN_POINTS: Final = 3
+#: Leaning sides: the lowest tenth of a side's heights lies below this share of its edge's.
+LOW_REACH: Final = 0.35
+#: Leaning sides: the interquartile range of a side's heights, as a share of its edge's.
+MIN_SPREAD: Final = 0.28
 
 
 def merge_walls(
@@ -59,6 +72,7 @@ def merge_walls(
     depth_mm: np.ndarray,
     camera: tuple[float, float, float, float],
     p: RefineParams,
+    height_mm: np.ndarray | None = None,
 ) -> np.ndarray:
     """Join each segment that is a side face below its neighbour's edge to that neighbour.
 
@@ -71,7 +85,9 @@ def merge_walls(
     camera : (fx, fy, cx, cy)
         Pinhole intrinsics in the arrays' pixel coordinates (a crop shifts ``cx``, ``cy``).
     p : RefineParams
-        ``wall_max_offset_mm`` (0 = off) and ``wall_max_px``.
+        ``wall_max_offset_mm`` (0 = off), ``wall_max_px`` and ``wall_lean``.
+    height_mm : (H, W) float ndarray, optional
+        Height above the belt in mm, NaN = unknown; without it only the fixed offset is used.
 
     Returns
     -------
@@ -85,6 +101,9 @@ def merge_walls(
     """
     labels = np.asarray(labels)
     check_shapes(labels=labels, depth_mm=depth_mm)
+    if height_mm is not None:
+        check_shapes(labels=labels, height_mm=height_mm)
+    lean = p.wall_lean if height_mm is not None else 0.0
     out = labels.astype(np.int32, copy=True)
     if p.wall_max_offset_mm <= 0 or p.wall_max_px <= 0 or out.max() < 2:
         return out
@@ -121,12 +140,51 @@ def merge_walls(
         points = _ground(own, zz, fx, fy, cx - x0, cy - y0)
         edge = _ground(band, zz, fx, fy, cx - x0, cy - y0)
         if _far_count(points, edge, p.wall_max_offset_mm) > (1.0 - SHARE) * len(points):
-            continue
+            if lean <= 0 or not _leans(own, band, height_mm[y0:y1, x0:x1], points, edge, p):
+                continue
         joins.join(s, t)
     for s in joins.joined().tolist():
         y0, y1, x0, x1 = boxes[s].tolist()
         crop = out[y0:y1, x0:x1]
         crop[crop == s] = joins.root(s)
+    return out
+
+
+def _leans(
+    own: np.ndarray,
+    band: np.ndarray,
+    height: np.ndarray,
+    points: np.ndarray,
+    edge: np.ndarray,
+    p: RefineParams,
+) -> bool:
+    """Whether the side's points (``own``; ``points`` seen from above) hang from the edge
+    (``band``; ``edge``) down towards the belt (the module docstring's leaning test)."""
+    h_side, h_edge = height[own], height[band]
+    known = np.isfinite(h_side)
+    if known.sum() < MIN_POINTS or np.isfinite(h_edge).sum() < MIN_POINTS:
+        return False
+    top = float(np.nanmedian(h_edge))
+    if not top > 0:
+        return False
+    q10, q25, q75 = np.percentile(h_side[known], [10, 25, 75])
+    if q10 > LOW_REACH * top or q75 - q25 < MIN_SPREAD * top:
+        return False
+    drop = np.maximum(top - np.where(known, h_side, top), 0.0)  # unknown: no drop
+    near = _nearest(points, edge) <= p.wall_max_offset_mm + p.wall_lean * drop
+    return bool(near.sum() >= SHARE * len(points))
+
+
+@njit(cache=True, nogil=True)
+def _nearest(points, edge):
+    """(m,) distance from each row of ``points`` (m, 2) to the nearest row of ``edge``."""
+    out = np.empty(points.shape[0])
+    for j in range(points.shape[0]):
+        best = np.inf
+        for e in range(edge.shape[0]):
+            dx, dy = edge[e, 0] - points[j, 0], edge[e, 1] - points[j, 1]
+            best = min(best, dx * dx + dy * dy)
+        out[j] = np.sqrt(best)
     return out
 
 
