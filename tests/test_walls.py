@@ -16,7 +16,7 @@ from wastseg import pipeline
 from wastseg.params import Params, RefineParams
 from wastseg.relabel import refine
 from wastseg.types import Frame, Intrinsics
-from wastseg.walls import LOW_REACH, MIN_SPREAD, _far_count, _nearest, merge_walls
+from wastseg.walls import LOW_REACH, MIN_SPREAD, _far_count, _nearest, _spread, merge_walls
 
 H, W = 60, 200
 FX = 575.0
@@ -172,6 +172,21 @@ def test_the_nearest_distances_are_the_all_pairs_minimum(seed: int, m: int, k: i
     points, edge = rng.uniform(-30, 30, (m, 2)), rng.uniform(-20, 20, (k, 2))
     dist = np.sqrt(((points[:, None, :] - edge[None, :, :]) ** 2).sum(-1)).min(1)
     np.testing.assert_allclose(_nearest(points, edge), dist)
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**16), m=st.integers(0, 40), k=st.integers(0, 20))
+def test_the_height_spread_is_numpys(seed: int, m: int, k: int) -> None:
+    rng = np.random.default_rng(seed)
+    side, edge = rng.uniform(0, 80, m), rng.uniform(0, 80, k)
+    side[rng.random(m) < 0.2] = np.nan
+    edge[rng.random(k) < 0.2] = np.nan
+    got = _spread(side, edge, 3)
+    if np.isfinite(side).sum() < 3 or np.isfinite(edge).sum() < 3:
+        assert np.isnan(got).all()
+    else:
+        want = (np.nanmedian(edge), *np.nanpercentile(side, [10, 25, 75]))
+        np.testing.assert_allclose(got, want)
 
 
 def test_off_in_the_paper_preset() -> None:

@@ -161,18 +161,34 @@ def _leans(
     """Whether the side's points (``own``; ``points`` seen from above) hang from the edge
     (``band``; ``edge``) down towards the belt (the module docstring's leaning test)."""
     h_side, h_edge = height[own], height[band]
+    top, q10, q25, q75 = _spread(h_side, h_edge, MIN_POINTS)
+    if not top > 0 or q10 > LOW_REACH * top or q75 - q25 < MIN_SPREAD * top:
+        return False  # NaN (too few heights) fails too
     known = np.isfinite(h_side)
-    if known.sum() < MIN_POINTS or np.isfinite(h_edge).sum() < MIN_POINTS:
-        return False
-    top = float(np.nanmedian(h_edge))
-    if not top > 0:
-        return False
-    q10, q25, q75 = np.percentile(h_side[known], [10, 25, 75])
-    if q10 > LOW_REACH * top or q75 - q25 < MIN_SPREAD * top:
-        return False
     drop = np.maximum(top - np.where(known, h_side, top), 0.0)  # unknown: no drop
     near = _nearest(points, edge) <= p.wall_max_offset_mm + p.wall_lean * drop
     return bool(near.sum() >= SHARE * len(points))
+
+
+@njit(cache=True, nogil=True)
+def _spread(h_side, h_edge, min_points):
+    """The median of the finite ``h_edge`` and the 10th, 25th and 75th percentiles of the
+    finite ``h_side`` (``np.percentile``'s linear interpolation); NaN when either has fewer than
+    ``min_points`` finite values."""
+    side = np.sort(h_side[np.isfinite(h_side)])
+    edge = np.sort(h_edge[np.isfinite(h_edge)])
+    if side.size < min_points or edge.size < min_points:
+        return np.nan, np.nan, np.nan, np.nan
+    return _quantile(edge, 0.5), _quantile(side, 0.1), _quantile(side, 0.25), _quantile(side, 0.75)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _quantile(v, q):
+    """The q-quantile of sorted ``v``, interpolated linearly between order statistics."""
+    x = q * (v.size - 1)
+    i = int(np.floor(x))
+    j = min(i + 1, v.size - 1)
+    return v[i] + (x - i) * (v[j] - v[i])
 
 
 @njit(cache=True, nogil=True)
