@@ -91,6 +91,20 @@ def test_a_crease_keeps_them_apart() -> None:
     assert np.unique(merge_surfaces(labels, edges, depth, FOCAL, wide)[labels > 0]).size == 1
 
 
+def test_a_plank_bent_by_25_deg_is_still_one_surface() -> None:
+    """A plank that sags over what it rests on bends by 20-40 deg without a step; on the
+    development pools every pair refused at 20 deg was one object's two pieces."""
+    labels, edges, depth = _halves()
+    cols = np.arange(W, dtype=np.float64)[None, :].repeat(H, 0)
+    right = labels == 2
+    per_px = np.tan(np.radians(25.0)) * 1150.0 / FOCAL  # 25 deg in metric units
+    depth[right] = 1150.0 + per_px * (cols[right] - 44.5)
+    assert P.merge_max_angle_deg == 30.0
+    assert np.unique(merge_surfaces(labels, edges, depth, FOCAL, P)[labels > 0]).size == 1
+    tight = dataclasses.replace(P, merge_max_angle_deg=20.0)
+    assert np.array_equal(merge_surfaces(labels, edges, depth, FOCAL, tight), labels)
+
+
 def test_a_short_boundary_or_no_depth_is_not_looked_at() -> None:
     labels, edges, depth = _halves()
     labels[15:45, 45:80] = 0

@@ -542,7 +542,7 @@ class RefineParams(StageParams):
         help="one surface: median depth step across the common boundary, at most",
     )
     merge_max_angle_deg: float = param(
-        20.0,
+        30.0,
         min=0.0,
         max=90.0,
         step=1.0,
