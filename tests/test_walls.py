@@ -134,6 +134,18 @@ def test_a_side_that_leans_with_its_drop_joins_when_heights_are_known() -> None:
     assert refine(labels, P, depth_mm=depth, camera=CAMERA, height_mm=height).max() == 1
 
 
+def _flat_neighbour(first_col: int, depth_mm: float):
+    """The top of :func:`_box` with, from ``first_col`` to its edge, a flat neighbour at
+    ``depth_mm``: labels, depth, heights above the belt, and how far (mm) the neighbour
+    reaches beyond the edge seen from above."""
+    labels, depth, _ = _box()
+    labels[15:45, :EDGE_COL] = 0
+    labels[15:45, first_col:EDGE_COL] = 2
+    depth[15:45, :EDGE_COL] = np.where(labels[15:45, :EDGE_COL] == 2, depth_mm, BELT_MM)
+    reach = EDGE_COL * TOP_MM / FX - first_col * depth_mm / FX
+    return labels, depth, BELT_MM - depth, reach
+
+
 def test_a_leaning_strip_that_stops_halfway_or_a_flat_neighbour_stays_apart() -> None:
     # a strip of the same lean whose lowest points are 20 mm above the belt: spread enough,
     # but no side of the top reaching down; the visible edge of something under it
@@ -143,23 +155,13 @@ def test_a_leaning_strip_that_stops_halfway_or_a_flat_neighbour_stays_apart() ->
     assert np.array_equal(merge_walls(labels, depth, CAMERA, P, height), labels)
     # a sliver 5 mm high reaching 12 mm beyond the edge: low enough and within the lean's
     # 4 + 0.2 x 55 mm, but flat: a side's heights spread over its drop
-    labels, depth, _ = _box()
-    labels[15:45, :EDGE_COL] = 0
-    labels[15:45, 109:EDGE_COL] = 2
-    depth[15:45, :EDGE_COL] = np.where(labels[15:45, :EDGE_COL] == 2, 1195.0, BELT_MM)
-    offset = EDGE_COL * TOP_MM / FX - np.arange(109, EDGE_COL) * 1195.0 / FX
-    assert 11.0 < offset.max() < 4.0 + 0.2 * 55.0
-    height = BELT_MM - depth
+    labels, depth, height, offset = _flat_neighbour(109, 1195.0)
+    assert 11.0 < offset < 4.0 + 0.2 * 55.0
     assert np.array_equal(merge_walls(labels, depth, CAMERA, P, height), labels)
     # a flat neighbour 30 mm high reaching 8 mm beyond the edge seen from above: within the
     # lean's 4 + 0.2 x 30 mm, but its heights bunch at its own top and reach no lower
-    labels, depth, _ = _box()
-    labels[15:45, :EDGE_COL] = 0
-    labels[15:45, 113:EDGE_COL] = 2
-    depth[15:45, :EDGE_COL] = np.where(labels[15:45, :EDGE_COL] == 2, 1170.0, BELT_MM)
-    offset = EDGE_COL * TOP_MM / FX - np.arange(113, EDGE_COL) * 1170.0 / FX
-    assert 7.5 < offset.max() < 4.0 + 0.2 * 30.0
-    height = BELT_MM - depth
+    labels, depth, height, offset = _flat_neighbour(113, 1170.0)
+    assert 7.5 < offset < 4.0 + 0.2 * 30.0
     assert np.array_equal(merge_walls(labels, depth, CAMERA, P, height), labels)
     with pytest.raises(ValueError, match="shape"):
         merge_walls(labels, depth, CAMERA, P, height[:-1])
