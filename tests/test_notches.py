@@ -33,9 +33,9 @@ def _brick(patch=(slice(28, 40), slice(25, 40))):
     return height, labels, depth.astype(np.float32), dark
 
 
-def _fill(height, labels, depth, fb=0.0, side="none", share=0.5, max_px=1500, observed=None):
-    seen = np.ones(labels.shape, bool) if observed is None else observed
-    return fill_notches(labels, height, seen, depth, fb, side, share, max_px)
+def _fill(height, labels, depth, fb=0.0, side="none", share=0.5, max_px=1500, belt=None):
+    level = np.zeros(labels.shape) if belt is None else belt  # NaN: the belt never seen
+    return fill_notches(labels, height, level, depth, fb, side, share, max_px)
 
 
 def test_a_dark_patch_on_a_bricks_edge_joins_the_brick() -> None:
@@ -117,9 +117,9 @@ def test_regions_touching_two_blobs_too_large_unseen_or_far_are_left_alone() -> 
     two[40:44, 20:45] = 2  # a second blob under the patch
     assert np.array_equal(_fill(height, two, depth), two)
     assert np.array_equal(_fill(height, labels, depth, max_px=100), labels)
-    unseen = np.ones((H, W), bool)
-    unseen[39, 30] = False  # one pixel the belt model never measured
-    assert np.array_equal(_fill(height, labels, depth, observed=unseen), labels)
+    unseen = np.zeros((H, W))
+    unseen[39, 30] = np.nan  # one pixel the belt model never measured
+    assert np.array_equal(_fill(height, labels, depth, belt=unseen), labels)
     # a patch that runs on into a depth-less channel on the belt: taken with a share low
     # enough while the channel ends within REACH_PX of the brick's box, not beyond
     for rows, taken in ((REACH_PX - 2, True), (REACH_PX + 2, False)):

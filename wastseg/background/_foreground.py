@@ -291,7 +291,7 @@ def _segment(
         labels = fill_notches(
             labels,
             height,
-            np.isfinite(hi),
+            hi,  # NaN where the belt model never saw the belt
             frame.depth,
             frame.intrinsics.fx * p.baseline_m,
             p.projector_side,

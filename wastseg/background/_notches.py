@@ -57,7 +57,7 @@ _PAD: Final = SHADOW_SEARCH_PX + _OCCLUDER_PX + 1
 def fill_notches(
     labels: np.ndarray,
     height: np.ndarray,
-    observed: np.ndarray,
+    belt: np.ndarray,
     depth: np.ndarray,
     fb: float,
     projector_side: str,
@@ -72,8 +72,9 @@ def fill_notches(
         Local masks 1..N, 0 elsewhere.
     height : (H, W) float32 ndarray
         Height above the belt (mm), NaN where unknown: the depth-less pixels.
-    observed : (H, W) bool ndarray
-        Pixels where the belt model has a belt; a region with a pixel outside it is left alone.
+    belt : (H, W) float ndarray
+        Any per-pixel level of the belt model, NaN where it has no belt (never saw one there);
+        a region with such a pixel is left alone.
     depth : (H, W) float ndarray
         Depth in metres, 0 = invalid (for the shadow widths).
     fb : float
@@ -99,8 +100,7 @@ def fill_notches(
     >>> h[5:25, 5:35] = 50.0
     >>> h[15:30, 12:28] = np.nan  # a dark patch on the blob's lower edge, and the belt below
     >>> labels[15:25, 12:28] = 0
-    >>> out = fill_notches(labels, h, np.ones((40, 40), bool), np.ones((40, 40)), 0.0, "none",
-    ...                    0.5, 1500)
+    >>> out = fill_notches(labels, h, np.zeros((40, 40)), np.ones((40, 40)), 0.0, "none", 0.5, 1500)
     >>> int((out == 1).sum() - (labels == 1).sum())  # the notch: its outline is mostly blob
     240
     """
@@ -113,7 +113,7 @@ def fill_notches(
     # Regions are found in the blobs' box grown by REACH_PX + 1; one that reaches its edge
     # (where that is not the image's edge) reaches too far and is left alone.
     y0, y1, x0, x1 = box
-    holes = _holes(height[y0:y1, x0:x1], labels[y0:y1, x0:x1])
+    holes = _holes(height, labels, y0, y1, x0, x1)
     if holes is None:
         return labels
     # Only a region with a core that an erosion by the disc keeps can pass the thickness
@@ -141,7 +141,7 @@ def fill_notches(
         blob = int(touching.max())
         if blob == 0 or touching[touching > 0].min() != blob:  # no blob, or two
             continue
-        if not observed[cy0:cy1, cx0:cx1][region].all():
+        if not np.isfinite(belt[cy0:cy1, cx0:cx1][region]).all():
             continue
         on_blob = int(np.count_nonzero(touching))
         on_belt = touching.size - on_blob  # valid: an invalid one would be in the region
@@ -198,17 +198,19 @@ def _shadow_mask(
 
 
 @njit(cache=True, nogil=True)
-def _holes(height, labels):
-    """uint8 1 where there is no height and no blob; None when there is no such pixel."""
-    h, w = labels.shape
-    holes = np.zeros((h, w), np.uint8)
-    found = False
-    for y in range(h):
-        for x in range(w):
-            if labels[y, x] == 0 and not np.isfinite(height[y, x]):
-                holes[y, x] = 1
-                found = True
-    if not found:
+def _holes(height, labels, y0, y1, x0, x1):
+    """uint8 1 where the box ``[y0:y1, x0:x1]`` has no height (NaN) and no blob; None when
+    there is no such pixel. Branch-free on the whole arrays and the box's bounds: a branch
+    per pixel on a frame of specks costs several times the pass."""
+    holes = np.zeros((y1 - y0, x1 - x0), np.uint8)
+    n = 0
+    for y in range(y0, y1):
+        for x in range(x0, x1):
+            v = height[y, x]
+            b = np.uint8((labels[y, x] == 0) & (v != v))
+            holes[y - y0, x - x0] = b
+            n += b
+    if n == 0:
         return None
     return holes
 
