@@ -155,6 +155,14 @@ def scenes(draw):
 def test_notches_only_add_depthless_pixels_to_one_blob_each(scene, side, share) -> None:
     height, labels, depth = scene
     out = _fill(height, labels, depth, 42.75, side, share)
+    # a box known to hold the blobs (as the foreground's crop does) changes nothing
+    ys, xs = np.nonzero(labels)
+    if ys.size:
+        within = (ys.min() // 2, (ys.max() + 1 + H) // 2, xs.min() // 2, (xs.max() + 1 + W) // 2)
+        hinted = fill_notches(
+            labels, height, np.zeros((H, W)), depth, 42.75, side, share, 1500, within
+        )
+        assert np.array_equal(hinted, out)
     assert np.array_equal(out[labels > 0], labels[labels > 0])
     added = out != labels
     assert np.isnan(height[added]).all() and (labels[added] == 0).all()

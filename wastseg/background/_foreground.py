@@ -277,9 +277,11 @@ def _segment(
     box = padded_box(cand, _crop_margin(p))
     labels = np.zeros(height.shape, np.int32)
     n = 0
+    crop_box = None
     if box is not None:
         y0, x0 = box[0] - box[0] % 2, box[2] - box[2] % 2
         crop = (slice(y0, box[1]), slice(x0, box[3]))
+        crop_box = (y0, box[1], x0, box[3])
         labels[crop], n = _segment_crop(
             np.ascontiguousarray(cand[crop]),
             height[crop],
@@ -297,6 +299,7 @@ def _segment(
             p.projector_side,
             p.notch_min_share,
             p.notch_max_px,
+            crop_box,  # the blobs lie in the crop
         )
     if p.dropout_fill and n > 0:
         labels = fill_dropouts(

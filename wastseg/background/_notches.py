@@ -38,7 +38,7 @@ import numpy as np
 from numba import njit
 
 from wastseg.background._boundary import _OCCLUDER_PX, SHADOW_SEARCH_PX, _in_shadow
-from wastseg.labels import nonzero_box
+from wastseg.labels import grow_box, nonzero_box
 
 #: Fewest pixels of a notch.
 MIN_PX: Final = 30
@@ -63,6 +63,7 @@ def fill_notches(
     projector_side: str,
     min_share: float,
     max_px: int,
+    within: tuple[int, int, int, int] | None = None,
 ) -> np.ndarray:
     """Give each depth-less notch of the module docstring to its blob.
 
@@ -85,6 +86,9 @@ def fill_notches(
         A region's outline must be its blob's for more than this share.
     max_px : int
         Larger regions are left alone.
+    within : (y0, y1, x0, x1), optional
+        A box (half-open) outside which ``labels`` is 0, to find the blobs' box in; the whole
+        image by default. The result is the same either way.
 
     Returns
     -------
@@ -107,9 +111,13 @@ def fill_notches(
     labels = np.asarray(labels, np.int32)
     out = labels
     h, w = labels.shape
-    box = nonzero_box(labels, REACH_PX + 1)
-    if box is None:
+    a0, a1, b0, b1 = (0, h, 0, w) if within is None else within
+    tight = nonzero_box(labels[a0:a1, b0:b1], 0)
+    if tight is None:
         return labels
+    box = grow_box(
+        (tight[0] + a0, tight[1] + a0, tight[2] + b0, tight[3] + b0), REACH_PX + 1, (h, w)
+    )
     # Regions are found in the blobs' box grown by REACH_PX + 1; one that reaches its edge
     # (where that is not the image's edge) reaches too far and is left alone.
     y0, y1, x0, x1 = box
