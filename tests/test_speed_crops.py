@@ -9,7 +9,10 @@ import pytest
 
 from wastseg.background import fit_gmm, foreground
 from wastseg.background._foreground import _gmm_levels, _hysteresis, _segment_crop
-from wastseg.params import BackgroundParams
+from wastseg.edges import depth_edges, inner_edges
+from wastseg.labels import nonzero_box
+from wastseg.params import BackgroundParams, EdgeParams, SlicParams
+from wastseg.superpixels import superpixels
 from wastseg.types import MM_PER_M, Frame, Intrinsics
 
 H, W = 120, 160
@@ -63,3 +66,24 @@ def test_steps_3_to_6_on_the_candidates_crop_equal_them_on_the_whole_frame(
     assert n == fg.n_local
     np.testing.assert_array_equal(fg.local_masks, whole)
     np.testing.assert_array_equal(fg.height_mm, height)
+
+
+@pytest.mark.parametrize("corner", [(1, 1), (40, 61), (90, 128)])
+def test_the_local_masks_box_given_or_found_gives_the_same_layers(model, corner) -> None:
+    """The pipeline finds the local masks' box once and hands it to the three stages that
+    crop to it; each finds the very box itself without it."""
+    f = _frame(_scene(*corner), 0)
+    local = np.asarray(foreground(f, model, BackgroundParams()).local_masks)
+    box = nonzero_box(local, 0)
+    assert box is not None and box != (0, H, 0, W)
+    rgb = np.random.default_rng(1).integers(0, 255, (H, W, 3), dtype=np.uint8)
+    a, b = (
+        superpixels(rgb, f.depth, local, SlicParams()),
+        superpixels(rgb, f.depth, local, SlicParams(), box=box),
+    )
+    np.testing.assert_array_equal(a.labels, b.labels)
+    e = depth_edges(f.depth, local, K, EdgeParams())
+    np.testing.assert_array_equal(e, depth_edges(f.depth, local, K, EdgeParams(), box=box))
+    np.testing.assert_array_equal(
+        inner_edges(e, local, EdgeParams()), inner_edges(e, local, EdgeParams(), box=box)
+    )

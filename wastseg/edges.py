@@ -87,6 +87,7 @@ def depth_edges(
     intrinsics: Intrinsics,
     p: EdgeParams,
     noise_mm: float | None = None,
+    box: tuple[int, int, int, int] | None = None,
 ) -> np.ndarray:
     """The depth edge map E_m inside the foreground.
 
@@ -101,6 +102,8 @@ def depth_edges(
     p : EdgeParams
     noise_mm : float, optional
         Depth noise std in mm; estimated from the frame's second differences when None.
+    box : (y0, y1, x0, x1), optional
+        ``nonzero_box(local_masks, 0)`` when the caller has it; found here otherwise.
 
     Returns
     -------
@@ -114,7 +117,7 @@ def depth_edges(
     """
     depth, local = _validate(depth, local_masks, intrinsics)
     out = np.zeros(depth.shape, bool)
-    tight = nonzero_box(local, 0)
+    tight = nonzero_box(local, 0) if box is None else box
     if tight is None:
         return out
     if p.normal_edges and p.normal_radius_adapt:
@@ -147,7 +150,12 @@ def depth_edges(
     return out
 
 
-def inner_edges(edges: np.ndarray, local_masks: np.ndarray, p: EdgeParams) -> np.ndarray:
+def inner_edges(
+    edges: np.ndarray,
+    local_masks: np.ndarray,
+    p: EdgeParams,
+    box: tuple[int, int, int, int] | None = None,
+) -> np.ndarray:
     """Eq. 1-2: E_inner = E_m minus the local-mask contour dilated by a (2k+1) square.
 
     Parameters
@@ -158,6 +166,8 @@ def inner_edges(edges: np.ndarray, local_masks: np.ndarray, p: EdgeParams) -> np
         Local-mask ids, 0 = background.
     p : EdgeParams
         ``contour_k`` is k.
+    box : (y0, y1, x0, x1), optional
+        ``nonzero_box(local_masks, 0)`` when the caller has it; found here otherwise.
 
     Returns
     -------
@@ -178,7 +188,7 @@ def inner_edges(edges: np.ndarray, local_masks: np.ndarray, p: EdgeParams) -> np
     out = np.zeros(local.shape, bool)
     # the local masks' box with a px of background round them (so the box's border is no
     # contour unless the image's is): all that the contour and its dilation can reach
-    box = nonzero_box(local, 1)
+    box = nonzero_box(local, 1) if box is None else grow_box(box, 1, local.shape)
     if box is None:
         return out
     crop = (slice(box[0], box[1]), slice(box[2], box[3]))

@@ -95,20 +95,21 @@ class Stage:
 
 def _foreground(frame: Frame, model: Any, p: Any) -> tuple[Any, ...]:
     fg = foreground(frame, model, p)
-    return fg.mask, fg.height_mm, fg.local_masks
+    # the local masks' box, found once for the three stages that crop to it
+    return fg.mask, fg.height_mm, fg.local_masks, nonzero_box(fg.local_masks, 0)
 
 
-def _superpixels(frame: Frame, local_masks: np.ndarray, p: Any) -> tuple[Any, ...]:
-    sp = superpixels(frame.rgb, frame.depth, local_masks, p)
+def _superpixels(frame: Frame, local_masks: np.ndarray, box: Any, p: Any) -> tuple[Any, ...]:
+    sp = superpixels(frame.rgb, frame.depth, local_masks, p, box=box)
     return sp, sp.labels
 
 
-def _depth_edges(frame: Frame, local_masks: np.ndarray, p: Any) -> tuple[Any, ...]:
-    return (depth_edges(frame.depth, local_masks, frame.intrinsics, p),)
+def _depth_edges(frame: Frame, local_masks: np.ndarray, box: Any, p: Any) -> tuple[Any, ...]:
+    return (depth_edges(frame.depth, local_masks, frame.intrinsics, p, box=box),)
 
 
-def _inner_edges(edges: np.ndarray, local_masks: np.ndarray, p: Any) -> tuple[Any, ...]:
-    return (inner_edges(edges, local_masks, p),)
+def _inner_edges(edges: np.ndarray, local_masks: np.ndarray, box: Any, p: Any) -> tuple[Any, ...]:
+    return (inner_edges(edges, local_masks, p, box=box),)
 
 
 def _ambiguous(sp: Superpixels, inner: np.ndarray, p: Any) -> tuple[Any, ...]:
@@ -164,17 +165,29 @@ STAGES: tuple[Stage, ...] = (
         _foreground,
         "background",
         ("frame", "model"),
-        ("foreground", "height", "local_masks"),
+        ("foreground", "height", "local_masks", "local_box"),
     ),
-    Stage("superpixels", _superpixels, "slic", ("frame", "local_masks"), ("sp", "superpixels")),
+    Stage(
+        "superpixels",
+        _superpixels,
+        "slic",
+        ("frame", "local_masks", "local_box"),
+        ("sp", "superpixels"),
+    ),
     Stage(
         "depth_edges",
         _depth_edges,
         "edges",
-        ("frame", "local_masks"),
+        ("frame", "local_masks", "local_box"),
         ("depth_edges",),
     ),
-    Stage("inner_edges", _inner_edges, "edges", ("depth_edges", "local_masks"), ("inner_edges",)),
+    Stage(
+        "inner_edges",
+        _inner_edges,
+        "edges",
+        ("depth_edges", "local_masks", "local_box"),
+        ("inner_edges",),
+    ),
     Stage(
         "ambiguous",
         _ambiguous,

@@ -34,7 +34,7 @@ import numpy as np
 import scipy.sparse as sparse
 from numba import njit
 
-from wastseg.labels import nonzero_box
+from wastseg.labels import grow_box, nonzero_box
 from wastseg.params import SlicParams
 from wastseg.types import MM_PER_M
 
@@ -108,7 +108,11 @@ class Superpixels:
 
 
 def superpixels(
-    rgb: np.ndarray, depth: np.ndarray, local_masks: np.ndarray, p: SlicParams
+    rgb: np.ndarray,
+    depth: np.ndarray,
+    local_masks: np.ndarray,
+    p: SlicParams,
+    box: tuple[int, int, int, int] | None = None,
 ) -> Superpixels:
     """SLIC superpixels of every local mask, masked to it, with features and adjacency.
 
@@ -122,6 +126,9 @@ def superpixels(
         Local-mask ids 1..N (connected foreground blobs); 0 = background.
     p : SlicParams
         ``px_per_superpixel``, ``compactness``, ``sigma``, ``depth_weight``, ``max_iter``.
+    box : (y0, y1, x0, x1), optional
+        ``nonzero_box(local_masks, 0)`` when the caller has it (the pipeline finds it once for
+        three stages); found here otherwise.
 
     Returns
     -------
@@ -135,7 +142,8 @@ def superpixels(
     """
     rgb, depth, local = _validate(rgb, depth, local_masks)
     h, w = local.shape
-    box = nonzero_box(local, pad=int(np.ceil(3 * max(p.sigma, 0.8))) + 1)
+    pad = int(np.ceil(3 * max(p.sigma, 0.8))) + 1
+    box = nonzero_box(local, pad) if box is None else grow_box(box, pad, local.shape)
     if box is None:
         return _empty(local.shape)
     y0, y1, x0, x1 = box
