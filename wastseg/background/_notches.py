@@ -18,8 +18,9 @@ Two things tell such a patch from belt without depth, with no colour:
   shadow model, :func:`wastseg.background._boundary.fill_rim`). On a belt 1.2 m away that is
   2-5 px, but on a table 0.8 m away under a tall box it is 15-20 px and its outline is mostly
   the box. Those pixels are taken out first; at least :data:`THICK_SHARE` of the region must
-  remain after an opening with a disc of radius :data:`OPEN_PX` (thicker than a speck or a
-  dropout line along a step).
+  remain after an opening with the depth-less objects' disc
+  (:data:`wastseg.background._depthless.OPEN_PX`, 2 px: thicker than a speck or a dropout
+  line along a step).
 
 Such a region of :data:`MIN_PX` to ``notch_max_px`` pixels that touches exactly one blob,
 lies on pixels the belt model observed (GMM mode: the belt was measurable there) and within
@@ -38,18 +39,15 @@ import numpy as np
 from numba import njit
 
 from wastseg.background._boundary import _OCCLUDER_PX, SHADOW_SEARCH_PX, _in_shadow
+from wastseg.background._depthless import _DISC, _K3  # its opening: body against specks
 from wastseg.labels import grow_box, nonzero_box
 
 #: Fewest pixels of a notch.
 MIN_PX: Final = 30
-#: Radius (px) of the opening that measures a region's thickness.
-OPEN_PX: Final = 2
 #: Share of a region's pixels that must survive the shadow test and the opening.
 THICK_SHARE: Final = 0.6
 #: Farthest (px) a notch reaches beyond the blobs' bounding box.
 REACH_PX: Final = 32
-_DISC: Final = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * OPEN_PX + 1, 2 * OPEN_PX + 1))
-_K3: Final = np.ones((3, 3), np.uint8)
 #: Margin of a region's crop: the ring, the shadow runs and the occluder search.
 _PAD: Final = SHADOW_SEARCH_PX + _OCCLUDER_PX + 1
 
@@ -132,17 +130,14 @@ def fill_notches(
         area = int(areas[c])
         if area < MIN_PX or area > max_px:
             continue
-        by, bh_end, bx, bw_end = (int(v) for v in boxes[c])
-        bh, bw = bh_end - by, bw_end - bx
-        gy0, gy1, gx0, gx1 = by + y0, by + bh + y0, bx + x0, bx + bw + x0  # frame coordinates
+        by0, by1, bx0, bx1 = (int(v) for v in boxes[c])
+        gy0, gy1, gx0, gx1 = by0 + y0, by1 + y0, bx0 + x0, bx1 + x0  # frame coordinates
         if (gy0 == y0 > 0) or (gx0 == x0 > 0) or (gy1 == y1 < h) or (gx1 == x1 < w):
             continue
         cy0, cy1 = max(gy0 - _PAD, 0), min(gy1 + _PAD, h)
         cx0, cx1 = max(gx0 - _PAD, 0), min(gx1 + _PAD, w)
         region = np.zeros((cy1 - cy0, cx1 - cx0), bool)  # the crop may reach past ``comp``
-        region[gy0 - cy0 : gy1 - cy0, gx0 - cx0 : gx1 - cx0] = (
-            comp[by : by + bh, bx : bx + bw] == c + 1
-        )
+        region[gy0 - cy0 : gy1 - cy0, gx0 - cx0 : gx1 - cx0] = comp[by0:by1, bx0:bx1] == c + 1
         sub = out[cy0:cy1, cx0:cx1]
         ring = (cv2.dilate(region.view(np.uint8), _K3) > 0) & ~region
         touching = sub[ring]
