@@ -57,6 +57,9 @@ def test_identical_presets_pass(small_recording: Path, presets, tmp_path: Path) 
     doc = json.loads(out.read_text())
     assert doc["regressed"] is False
     assert doc["mean"]["paper_clipped"][0] == doc["mean"]["paper_clipped"][1] > 0.5
+    # the same scores on every frame: the paired interval of the change is the point 0
+    assert doc["delta_ci"]["paper_clipped_objects"] == [0.0, 0.0]
+    assert "dP +0.000 [+0.000, +0.000]" in r.stdout
 
 
 def test_bad_preset_fails_with_deltas(small_recording: Path, presets) -> None:
@@ -71,6 +74,9 @@ def test_bad_preset_fails_with_deltas(small_recording: Path, presets) -> None:
     assert worst == sorted(worst)  # worst frame first
     assert "REGRESSION" in r.stdout
     assert re.search(r"mean clipped P: A 0\.\d+  B 0\.000  dP -0\.\d+", r.stdout)
+    # every frame loses more than 0.5: the whole interval of the change lies below -0.5
+    m = re.search(r"dP -0\.\d+ \[(-0\.\d+), (-0\.\d+)\]", r.stdout)
+    assert m and float(m[1]) <= float(m[2]) < -0.5
 
 
 def test_tolerance_lets_a_regression_through(small_recording: Path, presets) -> None:

@@ -29,6 +29,8 @@ TABLE_COLUMNS: Final = (
     ("boundary_f", "boundary F", "{:.3f}"),
     ("pct75", "%75", "{:.1%}"),
 )
+#: Columns followed by their bootstrap interval (``Summary.ci``) in the markdown table.
+CI_COLUMNS: Final = ("paper_raw_objects", "paper_clipped_objects")
 
 
 @dataclass(frozen=True)
@@ -89,8 +91,14 @@ class Evaluation:
         return json.dumps(self.to_dict(), indent=1, allow_nan=False)
 
     def to_markdown(self) -> str:
-        """The Table-1-style table: one row per (scene kind, method)."""
-        head = ["scene kind", "method", "frames", "objects"] + [c[1] for c in TABLE_COLUMNS]
+        """The Table-1-style table: one row per (scene kind, method).
+
+        The paper metric's columns are each followed by their 95 % interval, bootstrapped over
+        frames (``docs/metrics.md``, "Confidence intervals").
+        """
+        head = ["scene kind", "method", "frames", "objects"]
+        for a, h, _ in TABLE_COLUMNS:
+            head += [h, f"{h} 95% CI"] if a in CI_COLUMNS else [h]
         lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
         for kind in self.kinds:
             for m in self.methods:
@@ -98,7 +106,10 @@ class Evaluation:
                 if s is None:
                     continue
                 cells = [kind, m, str(s.n_frames), str(s.n_objects)]
-                cells += [_fmt(getattr(s, a), f) for a, _, f in TABLE_COLUMNS]
+                for a, _, f in TABLE_COLUMNS:
+                    cells.append(_fmt(getattr(s, a), f))
+                    if a in CI_COLUMNS:
+                        cells.append(_fmt_ci(s.ci.get(a)))
                 lines.append("| " + " | ".join(cells) + " |")
         return "\n".join(lines) + "\n"
 
@@ -118,6 +129,12 @@ class Evaluation:
 
 def _fmt(v: float, f: str) -> str:
     return "—" if v is None or (isinstance(v, float) and math.isnan(v)) else f.format(v)
+
+
+def _fmt_ci(ci: tuple[float, float] | None) -> str:
+    if ci is None or any(math.isnan(b) for b in ci):
+        return "—"
+    return f"[{ci[0]:.1%}, {ci[1]:.1%}]"
 
 
 def evaluate(

@@ -29,6 +29,7 @@ from wastseg.errors import WastsegError
 from wastseg.evaluate import Evaluation, evaluate
 from wastseg.io import Recording
 from wastseg.io.dataset import read_dataset
+from wastseg.metrics import bootstrap_delta_ci
 from wastseg.params import Params
 from wastseg.pipeline import PipelineResult
 from wastseg.pipeline import run as run_pipeline
@@ -271,6 +272,10 @@ def _run_compare(args: argparse.Namespace) -> int:
     dp = sb.paper_clipped_objects - sa.paper_clipped_objects
     df = sb.overlap_f - sa.overlap_f
     regressed = dp < -args.tolerance or df < -args.tolerance
+    order = sorted(by_method["A"])
+    delta_ci = bootstrap_delta_ci(
+        [by_method["A"][i].metrics for i in order], [by_method["B"][i].metrics for i in order]
+    )
     out = sys.stdout
     out.write(f"A = {args.compare[0]}\nB = {args.compare[1]}\n\n")
     out.write(
@@ -291,8 +296,11 @@ def _run_compare(args: argparse.Namespace) -> int:
     )
     out.write(
         f"\nmean clipped P: A {_fmt(sa.paper_clipped_objects)}  B {_fmt(sb.paper_clipped_objects)}"
-        f"  dP {_fmt(dp, True)}\n"
-        f"mean overlap F: A {_fmt(sa.overlap_f)}  B {_fmt(sb.overlap_f)}  dF {_fmt(df, True)}\n"
+        f"  dP {_fmt(dp, True)} {_fmt_ci(delta_ci['paper_clipped_objects'])}\n"
+        f"mean overlap F: A {_fmt(sa.overlap_f)}  B {_fmt(sb.overlap_f)}  dF {_fmt(df, True)}"
+        f" {_fmt_ci(delta_ci['overlap_f'])}\n"
+        f"(95% intervals of the change, paired bootstrap over frames: one that holds 0 means "
+        f"these frames cannot tell A and B apart)\n"
         f"{len(deltas)} frames: {worse} worse, {better} better beyond {args.tolerance:g}\n"
     )
     verdict = "REGRESSION" if regressed else "ok"
@@ -310,6 +318,7 @@ def _run_compare(args: argparse.Namespace) -> int:
                 "paper_clipped": [sa.paper_clipped_objects, sb.paper_clipped_objects],
                 "overlap_f": [sa.overlap_f, sb.overlap_f],
             },
+            "delta_ci": {k: list(v) for k, v in delta_ci.items()},
             "frames": [
                 {
                     "index": d.index,
@@ -322,6 +331,12 @@ def _run_compare(args: argparse.Namespace) -> int:
         }
         out_path(args.json).write_text(json.dumps(_json_safe(doc), indent=1), encoding="utf-8")
     return EXIT_REGRESSION if regressed else 0
+
+
+def _fmt_ci(ci: tuple[float, float]) -> str:
+    if any(math.isnan(b) for b in ci):
+        return "[—]"
+    return f"[{ci[0]:+.3f}, {ci[1]:+.3f}]"
 
 
 def _fmt(v: float, signed: bool = False) -> str:

@@ -15,14 +15,26 @@ from wastseg.metrics.frame import (
     evaluate_frame,
     paper_precision,
 )
-from wastseg.metrics.summary import Summary, summarize, summarize_groups
+from wastseg.metrics.summary import (
+    CI_FIELDS,
+    CI_LEVEL,
+    Summary,
+    bootstrap_ci,
+    bootstrap_delta_ci,
+    summarize,
+    summarize_groups,
+)
 
 __all__ = [
+    "CI_FIELDS",
+    "CI_LEVEL",
     "ERROR_KINDS",
     "REF_BOUNDARY_TOL_PX",
     "FrameMetrics",
     "ObjectScore",
     "Summary",
+    "bootstrap_ci",
+    "bootstrap_delta_ci",
     "default_boundary_tol",
     "evaluate_frame",
     "paper_precision",
