@@ -107,7 +107,8 @@ def summarize(frames: Sequence[FrameMetrics], *, ci: bool = True, seed: int = 0)
         ``GroundTruth.scene_kind`` and call this once per kind, or use
         :func:`summarize_groups`).
     ci : bool
-        Also compute the bootstrap intervals of :data:`CI_FIELDS` (4 ms for 30 frames, 25 ms for 300).
+        Also compute the bootstrap intervals of :data:`CI_FIELDS` (4 ms for 30 frames, 25 ms
+        for 300).
     seed : int
         Seed of the bootstrap's resampling, so a report is reproducible.
 
