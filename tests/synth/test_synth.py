@@ -11,7 +11,18 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from wastseg.cli import main
-from wastseg.synth import FPS, SynthConfig, generate, render_frame, render_scene
+from wastseg.synth import (
+    FPS,
+    SynthConfig,
+    generate,
+    geometry,
+    placement,
+    render_frame,
+    render_scene,
+)
+from wastseg.synth.belt import belt_surface
+from wastseg.synth.fields import noise_volume
+from wastseg.synth.scene import frame_rng
 from wastseg.synth.sensor import projector_shadow
 from wastseg.types import CLASSES, NS_PER_S
 
@@ -151,6 +162,27 @@ def test_flush_bricks_occur():
 
 
 # -- belt and sensor -------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("seed", [2863, 3372])
+def test_a_chip_never_flattens_a_brick(seed):
+    # with these generators the noisy normal of one chip turned away from its corner, and the
+    # cut moved every vertex onto one plane: a zero-volume brick that stopped `wastseg synth`
+    vol = noise_volume(np.random.default_rng(0))
+    dims = np.array([0.22, 0.105, 0.065])
+    mesh = geometry.make_brick(np.random.default_rng(seed), dims, bool(seed % 2), vol)
+    volume, _ = geometry.volume_and_centroid(mesh)
+    assert volume > 0.2 * np.prod(dims)
+    assert (np.ptp(mesh.vertices, axis=0) > 0.5 * dims * [0.42, 1, 1]).all()
+
+
+def test_the_scene_that_flattened_a_brick_composes():
+    # frame 140 of complex seed 161803 (a 273-frame set) crashed the generator
+    c = SynthConfig()
+    objects, _ = placement.compose(
+        "complex", frame_rng("complex", 140, 161803), c, belt_surface(161803, c).volume
+    )
+    assert objects and all(geometry.volume_and_centroid(o.mesh)[0] > 0 for o in objects)
 
 
 def test_belt_frames_empty_at_camera_height(belt):

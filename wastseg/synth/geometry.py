@@ -213,7 +213,12 @@ def make_brick(rng: np.random.Generator, dims: np.ndarray, half: bool, volume: n
             corner[int(rng.integers(3))] *= rng.uniform(-0.8, 0.8)
         n = corner / np.linalg.norm(corner) + 0.35 * rng.standard_normal(3)
         n /= np.linalg.norm(n)
-        v = _clip_plane(v, n, corner @ n - rng.uniform(0.005, 0.025))
+        offset = corner @ n - rng.uniform(0.005, 0.025)
+        if offset <= (v @ n).min():
+            # the noise turned the normal away from its corner: the plane would flatten the
+            # whole brick onto itself (a zero-volume mesh), so this chip is not made
+            continue
+        v = _clip_plane(v, n, offset)
     if half:  # the broken end: a tilted, rough fracture face
         n = np.array([1.0, rng.normal(0, 0.25), rng.normal(0, 0.25)])
         v = _clip_plane(v, n, hx[0] * 0.9)
