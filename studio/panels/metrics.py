@@ -71,14 +71,28 @@ def describe_run(job: ApplyAll) -> str:
              "|---|---|---|---|---|---|---|"]  # fmt: skip
     for kind, s in summ.items():
         lines.append(_summary_row(kind, s))
-    return head + "\n\n" + "\n".join(lines)
+    note = (
+        "Brackets: 95 % interval over resampled frames. A few small objects decide the raw "
+        "mean; compare parameter sets by the clipped one."
+    )
+    return head + "\n\n" + "\n".join(lines) + "\n\n" + note
 
 
 def _summary_row(kind: str, s: Summary) -> str:
+    raw, clipped = (
+        f"{fmt(getattr(s, a))} {_interval(s.ci.get(a))}"
+        for a in ("paper_raw_objects", "paper_clipped_objects")
+    )
     return (
-        f"| {kind} | {s.n_frames} | {fmt(s.paper_raw_objects)} | {fmt(s.paper_clipped_objects)} "
+        f"| {kind} | {s.n_frames} | {raw} | {clipped} "
         f"| {fmt(s.overlap_f)} | {fmt(s.boundary_f)} | {fmt(s.pct75)} |"
     )
+
+
+def _interval(ci: tuple[float, float] | None) -> str:
+    if ci is None or ci[0] != ci[0] or ci[1] != ci[1]:  # none, or NaN bounds
+        return ""
+    return f"[{fmt(ci[0], digits=2)}, {fmt(ci[1], digits=2)}]"
 
 
 def apply_all(state: StudioState) -> None:

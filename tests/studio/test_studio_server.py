@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import threading
 import time
 
@@ -376,6 +377,14 @@ def test_apply_to_all_frames_with_progress_and_summary(fresh) -> None:
     text = app.metrics.summary.content
     assert "All frames (done): 4 / 4" in text
     assert "| complex | 2 |" in text and "| simple | 2 |" in text and "| all | 4 |" in text
+    # the paper columns carry their bootstrap interval, the same one the library computes
+    row = next(line for line in text.splitlines() if line.startswith("| all | 4 |"))
+    m = re.search(
+        r"\| all \| 4 \| [-\d.]+ \[[-\d.]+, [-\d.]+\] \| ([\d.]+) \[([\d.]+), ([\d.]+)\] \|", row
+    )
+    assert m, row
+    assert float(m[2]) <= float(m[1]) <= float(m[3])  # the clipped mean inside its interval
+    assert "95 % interval over resampled frames" in text
     assert not app.metrics.progress.visible
 
 
