@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 
+import cv2
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -185,3 +186,35 @@ def test_eval_table_prints_the_interval() -> None:
     s = summarize([evaluate_frame(np.zeros_like(gt), gt), evaluate_frame(gt, gt)] * 5)
     lo, hi = s.ci["paper_raw_objects"]
     assert lo < s.paper_raw_objects == 0.5 < hi
+
+
+def test_chart_draws_the_interval_as_a_whisker() -> None:
+    k = Intrinsics(100.0, 100.0, 29.5, 19.5, 60, 40)
+    gt = np.zeros((40, 60), np.uint16)
+    gt[5:15, 5:15] = 1
+    items = [
+        (
+            i,
+            Frame(
+                np.zeros((40, 60, 3), np.uint8), np.full((40, 60), 1.2, np.float32), k, i, str(i)
+            ),
+            GroundTruth(gt, {1: "stone"}, "complex"),
+        )
+        for i in range(20)
+    ]
+    # found on even frames, missed on odd ones: mean 0.5, interval about [0.3, 0.7]
+    ev = evaluate(items, {"m": lambda f: gt if int(f.key) % 2 == 0 else np.zeros_like(gt)})
+    lo, hi = ev.table["m"]["complex"].ci["paper_clipped_objects"]
+    assert 0.2 < lo < 0.5 < hi < 0.8
+
+    def black_above_bar(metric: str) -> int:
+        img = cv2.imdecode(np.frombuffer(ev.chart_png(metric), np.uint8), cv2.IMREAD_COLOR)
+        # plot: y = 40 + 310 * (1 - v) for v in [0, 1] at the default 720 x 420; the bar of
+        # the only method starts at x = 60 + 0.1 * 640
+        y_mean, y_hi = int(40 + 310 * 0.5), int(40 + 310 * (1 - hi))
+        x0 = 60 + 64
+        band = img[y_hi : y_mean - 2, x0 : x0 + 500]
+        return int((band.sum(axis=2) == 0).sum())
+
+    assert black_above_bar("paper_clipped_objects") > 0  # the whisker over the bar
+    assert black_above_bar("pct75") == 0  # no interval, no whisker

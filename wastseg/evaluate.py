@@ -123,7 +123,10 @@ class Evaluation:
     def chart_png(
         self, metric: str = "paper_clipped_objects", size: tuple[int, int] = (720, 420)
     ) -> bytes:
-        """A grouped bar chart (kinds x methods) of one summary metric, as PNG bytes."""
+        """A grouped bar chart (kinds x methods) of one summary metric, as PNG bytes.
+
+        Metrics with a bootstrap interval (``Summary.ci``) get it drawn as a whisker.
+        """
         return _bar_chart(self, metric, size)
 
 
@@ -225,7 +228,17 @@ def _bar_chart(ev: Evaluation, metric: str, size: tuple[int, int]) -> bytes:
         ]
         for k in kinds
     ]
-    lo = min(0.0, np.nanmin(values) if not np.all(np.isnan(values)) else 0.0)
+    intervals = [
+        [
+            ev.table[m][k].ci.get(metric, (math.nan, math.nan))
+            if ev.table[m].get(k)
+            else (math.nan, math.nan)
+            for m in ev.methods
+        ]
+        for k in kinds
+    ]
+    lows = [v for row in values for v in row] + [c[0] for row in intervals for c in row]
+    lo = min(0.0, np.nanmin(lows) if not np.all(np.isnan(lows)) else 0.0)
     hi = 1.0
 
     def y_of(v: float) -> int:
@@ -253,6 +266,12 @@ def _bar_chart(ev: Evaluation, metric: str, size: tuple[int, int]) -> bytes:
                 colour,
                 -1,
             )
+            c_lo, c_hi = intervals[gi][mi]
+            if not (math.isnan(c_lo) or math.isnan(c_hi)):  # the 95 % interval, as a whisker
+                xc = x + (bar_w - 2) // 2
+                for yy in (y_of(c_lo), y_of(c_hi)):
+                    cv2.line(img, (xc - 3, yy), (xc + 3, yy), (0, 0, 0), 1)
+                cv2.line(img, (xc, y_of(c_hi)), (xc, y_of(c_lo)), (0, 0, 0), 1)
         cv2.putText(img, kind, (x0, h - bottom + 18), font, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
     for mi, m in enumerate(ev.methods):
         x = left + (mi % 4) * 160
