@@ -176,13 +176,19 @@ def test_a_chip_never_flattens_a_brick(seed):
     assert (np.ptp(mesh.vertices, axis=0) > 0.5 * dims * [0.42, 1, 1]).all()
 
 
-def test_the_scene_that_flattened_a_brick_composes():
-    # frame 140 of complex seed 161803 (a 273-frame set) crashed the generator
+@pytest.mark.parametrize(("seed", "index"), [(161803, 140), (3141, 40), (2718, 92)])
+def test_the_scenes_that_flattened_a_brick_compose(seed, index):
+    # these frames crashed the generator: a chip's plane below the whole brick (161803), or
+    # 0.2 mm and 11 mm above its lowest point (3141, 2718: slivers of zero or negative volume)
     c = SynthConfig()
     objects, _ = placement.compose(
-        "complex", frame_rng("complex", 140, 161803), c, belt_surface(161803, c).volume
+        "complex", frame_rng("complex", index, seed), c, belt_surface(seed, c).volume
     )
-    assert objects and all(geometry.volume_and_centroid(o.mesh)[0] > 0 for o in objects)
+    assert objects
+    for o in objects:
+        if o.cls == "brick":
+            vol, _ = geometry.volume_and_centroid(o.mesh)
+            assert vol > 0.15 * np.prod(c.brick_size)
 
 
 def test_belt_frames_empty_at_camera_height(belt):

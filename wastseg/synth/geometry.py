@@ -195,6 +195,10 @@ def make_stone(rng: np.random.Generator, size: float, volume: np.ndarray) -> Mes
     return _finish(v, t, smooth=True)
 
 
+#: A brick's chip keeps at least this share of the brick's extent along the chip's normal.
+MIN_CHIP_KEEP = 0.2
+
+
 def make_brick(rng: np.random.Generator, dims: np.ndarray, half: bool, volume: np.ndarray) -> Mesh:
     """A worn brick (or a broken half) ``dims = (length, width, height)`` in metres.
 
@@ -214,9 +218,10 @@ def make_brick(rng: np.random.Generator, dims: np.ndarray, half: bool, volume: n
         n = corner / np.linalg.norm(corner) + 0.35 * rng.standard_normal(3)
         n /= np.linalg.norm(n)
         offset = corner @ n - rng.uniform(0.005, 0.025)
-        if offset <= (v @ n).min():
-            # the noise turned the normal away from its corner: the plane would flatten the
-            # whole brick onto itself (a zero-volume mesh), so this chip is not made
+        lo, hi = (v @ n).min(), (v @ n).max()
+        if offset < lo + MIN_CHIP_KEEP * (hi - lo):
+            # the noise turned the normal away from its corner: the plane would cut most of the
+            # brick away or flatten it onto itself (a zero-volume mesh), so no chip is made
             continue
         v = _clip_plane(v, n, offset)
     if half:  # the broken end: a tilted, rough fracture face
