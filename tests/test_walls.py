@@ -128,6 +128,12 @@ def test_a_side_that_leans_with_its_drop_joins_when_heights_are_known() -> None:
     # the lean allowed is a parameter; 0 is the fixed offset alone
     upright = dataclasses.replace(P, wall_lean=0.0)
     assert np.array_equal(merge_walls(labels, depth, CAMERA, upright, height), labels)
+    # a top higher than wall_lean_max_mm lies on a pile: no lean below it (this top is 60 mm)
+    assert P.wall_lean_max_mm == 100.0
+    low_cap = dataclasses.replace(P, wall_lean_max_mm=55.0)
+    assert np.array_equal(merge_walls(labels, depth, CAMERA, low_cap, height), labels)
+    high_cap = dataclasses.replace(P, wall_lean_max_mm=65.0)
+    assert merge_walls(labels, depth, CAMERA, high_cap, height).max() == 1
     steep = _leaning_box(lean=0.4)
     assert np.array_equal(merge_walls(steep[0], steep[1], CAMERA, P, steep[2]), steep[0])
     # refine passes the heights on

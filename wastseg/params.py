@@ -566,6 +566,15 @@ class RefineParams(StageParams):
         help="side faces: a side that hangs from its top's edge to the belt may reach this much "
         "further out per mm below the edge (0 = the fixed offset only)",
     )
+    wall_lean_max_mm: float = param(
+        100.0,
+        min=0.0,
+        max=1000.0,
+        step=5.0,
+        unit="mm",
+        help="side faces: no lean below a top higher than this above the belt (a top on a pile: "
+        "below its edge lies what it rests on); set it above your tallest single object",
+    )
     wall_max_px: int = param(
         1500, min=0, max=100000, unit="px", help="side faces: largest segment taken as a side"
     )

@@ -22,6 +22,9 @@ height ``H``), spread over it (interquartile range at least :data:`MIN_SPREAD` `
 neighbour's heights bunch at its own top), and each point lies within ``wall_max_offset_mm +
 wall_lean * (H - h)`` of the edge, ``h`` its own height. The sensor's blur mixes the belt into
 a side's lower pixels, which back-project outwards in proportion to their drop below the edge.
+Only tops at most ``wall_lean_max_mm`` above the belt lean: higher, a top lies on a pile, and
+the heights below its edge spread down to the belt over the objects it rests on, as a side's
+would.
 
 
 Examples
@@ -85,7 +88,8 @@ def merge_walls(
     camera : (fx, fy, cx, cy)
         Pinhole intrinsics in the arrays' pixel coordinates (a crop shifts ``cx``, ``cy``).
     p : RefineParams
-        ``wall_max_offset_mm`` (0 = off), ``wall_max_px`` and ``wall_lean``.
+        ``wall_max_offset_mm`` (0 = off), ``wall_max_px``, ``wall_lean`` and
+        ``wall_lean_max_mm``.
     height_mm : (H, W) float ndarray, optional
         Height above the belt in mm, NaN = unknown; without it only the fixed offset is used.
 
@@ -164,6 +168,8 @@ def _leans(
     top, q10, q25, q75 = _spread(h_side, h_edge, MIN_POINTS)
     if not top > 0 or q10 > LOW_REACH * top or q75 - q25 < MIN_SPREAD * top:
         return False  # NaN (too few heights) fails too
+    if top > p.wall_lean_max_mm:
+        return False  # a top on a pile: the drop below its edge passes what it rests on
     known = np.isfinite(h_side)
     drop = np.maximum(top - np.where(known, h_side, top), 0.0)  # unknown: no drop
     near = _nearest(points, edge) <= p.wall_max_offset_mm + p.wall_lean * drop
