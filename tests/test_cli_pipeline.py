@@ -74,7 +74,32 @@ def test_eval_of_a_dataset_against_itself_is_perfect(small_recording, tmp_path) 
     out = wastseg("eval", "--pred", str(tmp_path / "a"), "--gt", str(tmp_path / "a"))
     assert out.returncode == 0, out.stderr
     all_row = [ln for ln in out.stdout.splitlines() if ln.startswith("| all |")][0]
-    assert "| 100.00% | 100.00% | 1.000 | 1.000 |" in all_row
+    assert "| 100.00% | [100.0%, 100.0%] | 100.00% | [100.0%, 100.0%] | 1.000 | 1.000 |" in all_row
+
+
+def test_eval_lists_the_objects_that_cost_the_raw_mean(small_recording, tmp_path) -> None:
+    out = wastseg(
+        "eval", str(small_recording), "--no-paper", "--worst", "3", "--json", str(tmp_path / "e")
+    )
+    assert out.returncode == 0, out.stderr
+    text = out.stdout.split("Objects that cost wastseg's raw paper mean most")[1]
+    rows = [
+        ln.split("|")[1:-1] for ln in text.splitlines() if ln.startswith("| ") and "---" not in ln
+    ]
+    rows = [[c.strip() for c in r] for r in rows[1:]]  # without the header
+    data = json.loads((tmp_path / "e").read_text())
+    objects = [
+        (o["p_paper"], f["index"], o["gt_id"])
+        for f in data["frames"]
+        if f["method"] == "wastseg"
+        for o in f["objects"]
+    ]
+    worst = sorted(objects, key=lambda t: t[0])[:3]
+    assert [(float(r[5]), int(r[0]), int(r[3])) for r in rows] == [
+        (pytest.approx(p, abs=0.005), i, g) for p, i, g in worst
+    ]
+    assert float(rows[0][7]) == pytest.approx((1 - worst[0][0]) / len(objects), abs=1e-4)
+    _assert_one_line_error(wastseg("eval", str(small_recording), "--worst", "-1"), "--worst")
 
 
 def test_bench_reports_stages_and_that_a_relabel_change_reruns_only_downstream(

@@ -16,7 +16,14 @@ from typing import Any, Final
 import cv2
 import numpy as np
 
-from wastseg.metrics import FrameMetrics, Summary, evaluate_frame, summarize, summarize_groups
+from wastseg.metrics import (
+    FrameMetrics,
+    ObjectScore,
+    Summary,
+    evaluate_frame,
+    summarize,
+    summarize_groups,
+)
 from wastseg.types import Frame, GroundTruth
 
 Predictor = Callable[[Frame], np.ndarray]
@@ -119,6 +126,32 @@ class Evaluation:
             f for f in self.frames if f.method == method and not math.isnan(f.metrics.paper_clipped)
         ]
         return sorted(rows, key=lambda f: f.metrics.paper_clipped)[:n]
+
+    def worst_objects(self, method: str, n: int = 10) -> list[tuple[FrameResult, ObjectScore]]:
+        """The ``n`` objects of ``method`` with the lowest paper ``P_i``, worst first.
+
+        These decide the raw mean (``docs/metrics.md``, section 1): each costs ``(1 - P_i) /
+        n_objects`` of it. Ties keep frame order, then ``gt_id`` order.
+        """
+        rows = [(f, o) for f in self.frames if f.method == method for o in f.metrics.objects]
+        return sorted(rows, key=lambda r: r[1].p_paper)[: max(n, 0)]
+
+    def worst_objects_markdown(self, method: str, n: int = 10) -> str:
+        """:meth:`worst_objects` as a table: frame, log time, kind, GT id, area, P_i, error,
+        and the share of the set's raw mean that the object costs."""
+        total = sum(len(f.metrics.objects) for f in self.frames if f.method == method)
+        lines = [
+            f"Objects that cost {method}'s raw paper mean most ({total} objects):",
+            "",
+            "| frame | log time ns | kind | GT id | area px | P_i | error | cost of the raw mean |",
+            "|---:|---:|---|---:|---:|---:|---|---:|",
+        ]
+        for f, o in self.worst_objects(method, n):
+            lines.append(
+                f"| {f.index} | {f.timestamp_ns} | {f.scene_kind} | {o.gt_id} | {o.area_px} "
+                f"| {o.p_paper:.2f} | {o.error} | {(1.0 - o.p_paper) / total:.4f} |"
+            )
+        return "\n".join(lines) + "\n"
 
     def chart_png(
         self, metric: str = "paper_clipped_objects", size: tuple[int, int] = (720, 420)

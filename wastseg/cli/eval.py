@@ -43,7 +43,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="Score the pipeline (your params and the paper preset) and optionally the "
         "baselines on REC's ground truth, or compare two datasets with --pred DIR --gt DIR. "
         "Prints a table of methods x scene kinds (paper P raw and clipped, overlap F, "
-        "boundary F, %%75).",
+        "boundary F, %75).",
     )
     p.add_argument("recording", metavar="REC.mcap", nargs="?")
     p.add_argument("--gt", metavar="DIR", help="ground-truth dataset (default: the recording's)")
@@ -53,6 +53,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", metavar="OUT.json", help="write every score as JSON")
     p.add_argument("--chart", metavar="OUT.png", help="write a bar chart of the clipped P")
     p.add_argument("--frames", type=int, metavar="N", help="score at most N frames")
+    p.add_argument(
+        "--worst",
+        type=int,
+        default=0,
+        metavar="N",
+        help="also list the N objects with the lowest paper P_i (the raw mean's cost), with "
+        "their frame and log time, for each pipeline row",
+    )
     p.add_argument(
         "--valid-only",
         action="store_true",
@@ -78,6 +86,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.worst < 0:
+        raise WastsegError(f"--worst must be >= 0, got {args.worst}")
     if args.compare:
         return _run_compare(args)
     if args.pred:
@@ -190,6 +200,11 @@ def _compare_datasets(pred_dir: Path, gt_dir: Path) -> Evaluation:
 
 def _report(ev: Evaluation, args: argparse.Namespace) -> None:
     sys.stdout.write(ev.to_markdown())
+    worst = getattr(args, "worst", 0) or 0
+    for method in ev.methods if worst else ():
+        if method in BASELINES:
+            continue
+        sys.stdout.write("\n" + ev.worst_objects_markdown(method, worst))
     if args.json:
         out_path(args.json).write_text(ev.to_json(), encoding="utf-8")
     if args.chart:
