@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -77,6 +78,8 @@ def test_local_pool_segments_and_evaluates(local_out) -> None:
     for o in outcomes:
         assert o.n_frames == 4  # the fixture's scenes; its 8 belt frames learn the model
         assert 0.5 < o.scores["paper_clipped"] <= 1.0
+        lo, hi = o.scores["paper_clipped_ci"]  # its bootstrap interval over the frames
+        assert lo <= o.scores["paper_clipped"] <= hi
         assert is_complete(out / o.name)
     # a rerun skips everything and changes nothing
     before = {p: p.stat().st_mtime_ns for p in out.rglob("*") if p.is_file()}
@@ -161,6 +164,10 @@ def test_cli_batch_rerun_and_errors(recordings, local_out) -> None:
     r = subprocess.run([*cmd, "--workers", "1"], capture_output=True, text=True, cwd=ROOT)
     assert r.returncode == 0, r.stderr
     assert "4 recordings (0 segmented, 4 already done)" in r.stdout
+    # each line gives the clipped paper mean with its interval, as in the eval report
+    assert re.search(
+        r"frames, \d+ objects \(already done, P clipped [\d.]+ \[[\d.]+, [\d.]+\]\)", r.stdout
+    )
     doc = json.loads((out / "batch.json").read_text())
     assert [x["name"] for x in doc["recordings"]] == list(NAMES)
     r = subprocess.run(

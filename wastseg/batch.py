@@ -115,7 +115,8 @@ class Outcome:
         Of the dataset (read back when it was already complete).
     scores : dict or None
         ``{"paper_clipped", "paper_raw", "overlap_f", "boundary_f", "n_frames"}`` over all
-        scene kinds; None without ground truth.
+        scene kinds, and ``"paper_clipped_ci"``, ``"paper_raw_ci"``: their 95 % bootstrap
+        intervals ``[low, high]`` over frames; None without ground truth.
     seconds : float
         Wall time of the task.
     """
@@ -295,6 +296,8 @@ def process_recording(job: Job) -> Outcome:
         scores = {
             "paper_clipped": s["paper_clipped_objects"],
             "paper_raw": s["paper_raw_objects"],
+            "paper_clipped_ci": s["ci"]["paper_clipped_objects"],
+            "paper_raw_ci": s["ci"]["paper_raw_objects"],
             "overlap_f": s["overlap_f"],
             "boundary_f": s["boundary_f"],
             "n_frames": s["n_frames"],

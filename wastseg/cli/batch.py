@@ -71,7 +71,12 @@ def run(args: argparse.Namespace) -> int:
         outcomes.append(o)
         progress.step()
         did = "segmented" if o.segmented else "already done"
-        score = f", P clipped {o.scores['paper_clipped']:.3f}" if o.scores else ""
+        score = ""
+        if o.scores:
+            lo, hi = o.scores["paper_clipped_ci"]
+            score = f", P clipped {o.scores['paper_clipped']:.3f}"
+            if lo is not None and hi is not None:
+                score += f" [{lo:.3f}, {hi:.3f}]"
         sys.stdout.write(f"{o.name}: {o.n_frames} frames, {o.n_objects} objects ({did}{score})\n")
         sys.stdout.flush()
     doc = summary(outcomes)
