@@ -17,7 +17,7 @@ from typing import Any
 from studio.sources import Source
 from wastseg.background import GmmModel, fit_gmm
 from wastseg.errors import WastsegError
-from wastseg.metrics import FrameMetrics, Summary, evaluate_frame, summarize_groups
+from wastseg.metrics import FrameMetrics, Summary, evaluate_frame, summarize, summarize_groups
 from wastseg.params import BackgroundParams, Params
 from wastseg.pipeline import run
 
@@ -141,13 +141,15 @@ class ApplyAll(Job):
         self.done = self.count >= self.total
         self.on_progress(self)
 
-    def summary(self) -> dict[str, Summary]:
-        """Metrics summary per scene kind and ``"all"`` (frames with ground truth only)."""
+    def summary(self, ci: bool = True) -> dict[str, Summary]:
+        """Metrics summary per scene kind and ``"all"`` (frames with ground truth only);
+        ``ci``: with the bootstrap intervals (25 ms for 300 frames)."""
         rows = [r for r in self.rows if r.metrics is not None]
         if not rows:
             return {}
-        out = summarize_groups([r.metrics for r in rows], [r.scene_kind or "?" for r in rows])
-        out["all"] = summarize_groups([r.metrics for r in rows], ["all"] * len(rows))["all"]
+        metrics = [r.metrics for r in rows]
+        out = summarize_groups(metrics, [r.scene_kind or "?" for r in rows], ci=ci)
+        out["all"] = summarize(metrics, ci=ci)
         return out
 
 

@@ -64,18 +64,24 @@ def describe_run(job: ApplyAll) -> str:
     errors = [r for r in rows if r.error]
     if errors:
         head += f"  \n{len(errors)} unreadable: {errors[0].error}"
-    summ = job.summary()
+    # the intervals once the run has ended: bootstrapping after every frame of a long
+    # recording would cost the interactive updates between frames a few seconds in all
+    finished = job.done or job.cancelled
+    summ = job.summary(ci=finished)
     if not summ:
         return head
     lines = ["| scenes | frames | paper P raw | clipped | overlap F | boundary F | %75 |",
              "|---|---|---|---|---|---|---|"]  # fmt: skip
     for kind, s in summ.items():
         lines.append(_summary_row(kind, s))
+    table = head + "\n\n" + "\n".join(lines)
+    if not finished:
+        return table
     note = (
         "Brackets: 95 % interval over resampled frames. A few small objects decide the raw "
         "mean; compare parameter sets by the clipped one."
     )
-    return head + "\n\n" + "\n".join(lines) + "\n\n" + note
+    return table + "\n\n" + note
 
 
 def _summary_row(kind: str, s: Summary) -> str:

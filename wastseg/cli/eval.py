@@ -200,11 +200,9 @@ def _compare_datasets(pred_dir: Path, gt_dir: Path) -> Evaluation:
 
 def _report(ev: Evaluation, args: argparse.Namespace) -> None:
     sys.stdout.write(ev.to_markdown())
-    worst = getattr(args, "worst", 0) or 0
-    for method in ev.methods if worst else ():
-        if method in BASELINES:
-            continue
-        sys.stdout.write("\n" + ev.worst_objects_markdown(method, worst))
+    if args.worst:
+        for method in (m for m in ev.methods if m not in BASELINES):
+            sys.stdout.write("\n" + ev.worst_objects_markdown(method, args.worst))
     if args.json:
         out_path(args.json).write_text(ev.to_json(), encoding="utf-8")
     if args.chart:

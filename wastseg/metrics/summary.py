@@ -19,7 +19,7 @@ from typing import Any, Final
 
 import numpy as np
 
-from wastseg.metrics.frame import ERROR_KINDS, FrameMetrics
+from wastseg.metrics.frame import ERROR_KINDS, FrameMetrics, _json_float
 
 #: Summary fields that get a confidence interval (:attr:`Summary.ci`).
 CI_FIELDS: Final = ("paper_raw_objects", "paper_clipped_objects", "overlap_f", "boundary_f")
@@ -84,13 +84,9 @@ class Summary:
 
     def to_dict(self) -> dict[str, Any]:
         """Plain JSON-ready dict; NaN becomes ``None`` (also in ``ci``)."""
-        out = {k: _json(v) for k, v in asdict(self).items() if k != "ci"}
-        out["ci"] = {k: [_json(lo), _json(hi)] for k, (lo, hi) in self.ci.items()}
+        out = {k: _json_float(v) for k, v in asdict(self).items() if k != "ci"}
+        out["ci"] = {k: [_json_float(lo), _json_float(hi)] for k, (lo, hi) in self.ci.items()}
         return out
-
-
-def _json(v: Any) -> Any:
-    return None if isinstance(v, float) and math.isnan(v) else v
 
 
 def _mean(values: Sequence[float] | np.ndarray) -> float:
