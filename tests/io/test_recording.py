@@ -99,6 +99,53 @@ def test_scene_kinds_without_the_metadata_record(tmp_path, rh):
         assert rec.scene_kinds == [gt.scene_kind for _, gt in items]
 
 
+def test_label_image_cut_from_its_metadata_is_not_ground_truth(tmp_path, rh):
+    """A file cut between the last frame's label image and its metadata: that frame's scene
+    kind is unknown, so it is not ground truth (it would be scored as a simple scene) and the
+    reader says so in one line naming the frame; the other frames keep theirs."""
+    items = [(rh.make_frame(i), rh.make_gt(i)) for i in range(6)]  # frame 5 is complex
+    path = write_recording(tmp_path / "gt.mcap", items, color_format="rgb8", chunk_size=1)
+    last = rh.chunk_indexes(path)[-1]  # one message a chunk: the last one is frame 5's meta
+    assert last.message_start_time == items[5][0].timestamp_ns
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(path.read_bytes()[: last.chunk_start_offset])
+    with pytest.warns(RecordingWarning) as caught:
+        rec = open_recording(cut)
+    with rec:
+        assert len(rec) == 6
+        assert rec.ground_truth(5) is None
+        assert rec.scene_kinds == [gt.scene_kind for _, gt in items[:5]] + [None]
+        assert rec.info.ground_truth_frames == 5
+        np.testing.assert_array_equal(rec.ground_truth(4).labels, items[4][1].labels)
+        line = next(str(w.message) for w in caught if "label image" in str(w.message))
+        assert f"frame 5 (log time {items[5][0].timestamp_ns})" in line
+        assert "not used as ground truth" in line and "\n" not in line
+        assert line in rec.warnings
+
+
+def test_labels_without_any_metadata_are_simple_scenes(tmp_path, rh):
+    """A writer that gives label images only (no metadata topic at all): every labelled frame
+    is ground truth of the default kind, with no warning."""
+    top = Topics()
+    labels = rh.make_gt(1).labels.astype("<u2").tobytes()
+    msgs = []
+    for i in range(3):
+        t = rh.T0 + i * rh.DT
+        msgs += [
+            (top.calibration, rh.calibration(t, rh.K), t),
+            (top.color, rh.raw_image(t, rh.W, rh.H, "rgb8", rh.rgb_bytes()), t),
+            (top.depth, rh.raw_image(t, rh.W, rh.H, "16UC1", rh.depth_bytes()), t),
+            (top.gt_labels, rh.raw_image(t, rh.W, rh.H, "16UC1", labels), t),
+        ]
+    path = rh.write_foxglove(tmp_path / "labels_only.mcap", msgs)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RecordingWarning)
+        rec = open_recording(path)
+    with rec:
+        assert rec.scene_kinds == ["simple"] * 3
+        assert all(rec.ground_truth(i) is not None for i in range(3))
+
+
 def test_partial_ground_truth(tmp_path, rh):
     items = [(rh.make_frame(i), rh.make_gt(i) if i % 2 else None) for i in range(4)]
     path = write_recording(tmp_path / "gt.mcap", items, color_format="rgb8")

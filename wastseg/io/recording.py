@@ -395,7 +395,28 @@ class Recording:
         self._gt_meta = meta if meta is not None and self._kinds[meta] == M.TEXT else None
         self._gt_idx = self._nearest(self._gt_labels)
         self._meta_idx = self._nearest(self._gt_meta)
+        if (self._meta_idx >= 0).any():
+            self._drop_unlabelled_ground_truth(labels_topic, meta_topic)
         self.has_ground_truth: bool = bool((self._gt_idx >= 0).any())
+
+    def _drop_unlabelled_ground_truth(self, labels_topic: str, meta_topic: str) -> None:
+        """In a recording whose writer gives each label image its metadata, a label image
+        without it is a frame cut short (a truncated file, a corrupt chunk): its scene kind
+        and classes are unknown, so it is not used as ground truth (a complex frame would be
+        scored as a simple one). The file is not touched."""
+        lost = np.flatnonzero((self._gt_idx >= 0) & (self._meta_idx < 0))
+        if not len(lost):
+            return
+        self._gt_idx = self._gt_idx.copy()
+        self._gt_idx[lost] = -1
+        first = ", ".join(
+            f"frame {i} (log time {int(self.timestamps_ns[i])})" for i in lost[:3]
+        ) + (f" and {len(lost) - 3} more" if len(lost) > 3 else "")
+        self._warn(
+            f"{self.path}: {len(lost)} label image(s) on {labels_topic} have no {meta_topic} "
+            f"message (scene kind and classes lost, e.g. a truncated file): {first}; "
+            "not used as ground truth"
+        )
 
     def _nearest(self, cid: int | None) -> np.ndarray:
         """For each frame, the message of ``cid`` nearest in time within tolerance, or -1."""
