@@ -17,9 +17,12 @@ import cv2
 import numpy as np
 
 from wastseg.metrics import (
+    COCO_AREA_BOUNDS,
     FrameMetrics,
     ObjectScore,
+    SizeClass,
     Summary,
+    by_size,
     evaluate_frame,
     summarize,
     summarize_groups,
@@ -151,6 +154,59 @@ class Evaluation:
                 f"| {f.index} | {f.timestamp_ns} | {f.scene_kind} | {o.gt_id} | {o.area_px} "
                 f"| {o.p_paper:.2f} | {o.error} | {(1.0 - o.p_paper) / total:.4f} |"
             )
+        return "\n".join(lines) + "\n"
+
+    def by_size(
+        self, bounds: Sequence[int] = COCO_AREA_BOUNDS, *, ci: bool = True
+    ) -> dict[str, dict[str, list[SizeClass]]]:
+        """Per-object measures by object size (:func:`wastseg.metrics.by_size`) for every
+        method and scene kind: ``[method][kind]`` -> classes, smallest first; kind ``"all"``
+        spans every frame."""
+        out: dict[str, dict[str, list[SizeClass]]] = {}
+        for m in self.methods:
+            mine = [f for f in self.frames if f.method == m]
+            out[m] = {}
+            for kind in self.kinds:
+                fms = [f.metrics for f in mine if kind == "all" or f.scene_kind == kind]
+                if fms:
+                    out[m][kind] = by_size(fms, bounds, ci=ci)
+        return out
+
+    def by_size_markdown(self, bounds: Sequence[int] = COCO_AREA_BOUNDS) -> str:
+        """:meth:`by_size` as a table: one row per (scene kind, method, size class), with the
+        share of the set's raw mean that each class costs."""
+        coco = tuple(bounds) == COCO_AREA_BOUNDS
+        title = (
+            "By object size (visible GT px; COCO areas: small < 32², medium < 96², large):"
+            if coco
+            else "By object size (visible GT px):"
+        )
+        head = (
+            "| scene kind | method | size | objects | share | P raw | P raw 95% CI | P clipped "
+            "| overlap F | %75 | cost of the raw mean | missed | merged | split |"
+        )
+        lines = [title, "", head, "|---|---|---|" + "---:|" * 3 + "---|" + "---:|" * 7]
+        table = self.by_size(bounds)
+        for kind in self.kinds:
+            for m in self.methods:
+                for c in table[m].get(kind, []):
+                    cells = [
+                        kind,
+                        m,
+                        c.name,
+                        str(c.n_objects),
+                        _fmt(c.share, "{:.1%}"),
+                        _fmt(c.paper_raw, "{:.2%}"),
+                        _fmt_ci(c.ci.get("paper_raw")),
+                        _fmt(c.paper_clipped, "{:.2%}"),
+                        _fmt(c.overlap_f, "{:.3f}"),
+                        _fmt(c.pct75, "{:.1%}"),
+                        _fmt(c.raw_cost, "{:.4f}"),
+                        str(c.errors["missed"]),
+                        str(c.errors["merged"]),
+                        str(c.errors["split"]),
+                    ]
+                    lines.append("| " + " | ".join(cells) + " |")
         return "\n".join(lines) + "\n"
 
     def chart_png(

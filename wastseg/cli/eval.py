@@ -29,7 +29,7 @@ from wastseg.errors import WastsegError
 from wastseg.evaluate import Evaluation, evaluate
 from wastseg.io import Recording
 from wastseg.io.dataset import read_dataset
-from wastseg.metrics import bootstrap_delta_ci
+from wastseg.metrics import bootstrap_delta_ci, parse_size_bounds
 from wastseg.params import Params
 from wastseg.pipeline import PipelineResult
 from wastseg.pipeline import run as run_pipeline
@@ -62,6 +62,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         "their frame and log time, for each pipeline row",
     )
     p.add_argument(
+        "--by-size",
+        nargs="?",
+        const="coco",
+        metavar="BOUNDS",
+        help="also break the per-object scores down by object size: COCO's areas (small < "
+        "32², medium < 96² px; the default) or increasing pixel bounds like 300,1000,3000",
+    )
+    p.add_argument(
         "--valid-only",
         action="store_true",
         help="score only pixels with valid depth (ground truth undefined there, e.g. mOSD)",
@@ -88,6 +96,11 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     if args.worst < 0:
         raise WastsegError(f"--worst must be >= 0, got {args.worst}")
+    if args.by_size is not None:
+        try:
+            args.size_bounds = parse_size_bounds(args.by_size)
+        except ValueError as exc:
+            raise WastsegError(f"--by-size: {exc}") from None
     if args.compare:
         return _run_compare(args)
     if args.pred:
@@ -200,11 +213,23 @@ def _compare_datasets(pred_dir: Path, gt_dir: Path) -> Evaluation:
 
 def _report(ev: Evaluation, args: argparse.Namespace) -> None:
     sys.stdout.write(ev.to_markdown())
+    bounds = getattr(args, "size_bounds", None)
+    if bounds is not None:
+        sys.stdout.write("\n" + ev.by_size_markdown(bounds))
     if args.worst:
         for method in (m for m in ev.methods if m not in BASELINES):
             sys.stdout.write("\n" + ev.worst_objects_markdown(method, args.worst))
     if args.json:
-        out_path(args.json).write_text(ev.to_json(), encoding="utf-8")
+        doc = ev.to_dict()
+        if bounds is not None:
+            doc["by_size"] = {
+                "bounds_px": list(bounds),
+                "table": {
+                    m: {k: [c.to_dict() for c in cls] for k, cls in by_kind.items()}
+                    for m, by_kind in ev.by_size(bounds).items()
+                },
+            }
+        out_path(args.json).write_text(json.dumps(doc, indent=1, allow_nan=False), "utf-8")
     if args.chart:
         out_path(args.chart).write_bytes(ev.chart_png())
 
