@@ -17,7 +17,15 @@ from typing import Any
 from studio.sources import Source
 from wastseg.background import GmmModel, fit_gmm
 from wastseg.errors import WastsegError
-from wastseg.metrics import FrameMetrics, Summary, evaluate_frame, summarize, summarize_groups
+from wastseg.metrics import (
+    FrameMetrics,
+    SizeClass,
+    Summary,
+    by_size,
+    evaluate_frame,
+    summarize,
+    summarize_groups,
+)
 from wastseg.params import BackgroundParams, Params
 from wastseg.pipeline import run
 
@@ -151,6 +159,12 @@ class ApplyAll(Job):
         out = summarize_groups(metrics, [r.scene_kind or "?" for r in rows], ci=ci)
         out["all"] = summarize(metrics, ci=ci)
         return out
+
+    def by_size(self) -> list[SizeClass]:
+        """The frames' per-object scores by object size (COCO's areas), all scene kinds
+        together; empty without ground truth."""
+        metrics = [r.metrics for r in self.rows if r.metrics is not None]
+        return by_size(metrics, ci=False) if metrics else []
 
 
 class SaveModel(Job):

@@ -12,7 +12,7 @@ import viser
 from studio.jobs import ApplyAll, Job
 from studio.panels import act, fmt, md_table
 from studio.state import StudioState
-from wastseg.metrics import FrameMetrics, Summary
+from wastseg.metrics import FrameMetrics, SizeClass, Summary
 
 
 @dataclass
@@ -81,7 +81,23 @@ def describe_run(job: ApplyAll) -> str:
         "Brackets: 95 % interval over resampled frames. A few small objects decide the raw "
         "mean; compare parameter sets by the clipped one."
     )
-    return table + "\n\n" + note
+    return table + "\n\n" + note + "\n\n" + describe_sizes(job.by_size())
+
+
+def describe_sizes(classes: list[SizeClass]) -> str:
+    """All frames' objects by size (COCO's areas): how much of the raw mean each class costs."""
+    lines = [
+        "**By object size** (visible px; small < 32², medium < 96²)",
+        "",
+        "| size | objects | P raw | clipped | cost of raw |",
+        "|---|---|---|---|---|",
+    ]
+    for c in classes:
+        lines.append(
+            f"| {c.name} | {c.n_objects} | {fmt(c.paper_raw)} | {fmt(c.paper_clipped)} "
+            f"| {fmt(c.raw_cost)} |"
+        )
+    return "\n".join(lines)
 
 
 def _summary_row(kind: str, s: Summary) -> str:

@@ -10,11 +10,12 @@ import numpy as np
 import pytest
 
 from studio.jobs import Job
-from studio.panels import inspector, navigation
+from studio.panels import fmt, inspector, navigation
 from studio.panels.params import MAX_SLIDER_STEPS, NOTHING, _uploaded
 from studio.state import View
 from wastseg import viz
 from wastseg.background import GmmModel
+from wastseg.metrics import by_size
 from wastseg.params import PAPER_PRESET, Params
 from wastseg.pipeline import STAGE_NAMES
 
@@ -370,8 +371,11 @@ def test_ground_truth_metrics_next_to_the_frame(fresh) -> None:
     assert f"| objects (GT / found) | {m.n_gt} / {m.n_pred} |" in app.metrics.frame.content
 
 
-def test_apply_to_all_frames_with_progress_and_summary(fresh) -> None:
+def test_apply_to_all_frames_with_progress_and_summary(fresh, monkeypatch) -> None:
     app = fresh
+    jobs = []
+    submit = app.state.submit
+    monkeypatch.setattr(app.state, "submit", lambda job: (jobs.append(job), submit(job))[1])
     press(app.metrics.apply)
     assert app.worker.wait_idle(120)
     text = app.metrics.summary.content
@@ -385,6 +389,13 @@ def test_apply_to_all_frames_with_progress_and_summary(fresh) -> None:
     assert m, row
     assert float(m[2]) <= float(m[1]) <= float(m[3])  # the clipped mean inside its interval
     assert "95 % interval over resampled frames" in text
+    # and the objects by size: the library's classes of the run's frames
+    (job,) = [j for j in jobs if j.kind == "apply"]
+    expected = by_size([r.metrics for r in job.rows if r.metrics is not None])
+    assert sum(c.n_objects for c in expected) > 0
+    sizes = text.split("**By object size**")[1]
+    for c in expected:
+        assert f"| {c.name} | {c.n_objects} | {fmt(c.paper_raw)} |" in sizes
     assert not app.metrics.progress.visible
 
 
