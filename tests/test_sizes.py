@@ -168,6 +168,10 @@ def test_eval_by_size_prints_the_table_and_writes_it_to_json(small_recording, tm
     total_cost = sum(c["raw_cost"] for c in table)
     raw = data["table"]["wastseg"]["all"]["paper_raw_objects"]
     assert total_cost == pytest.approx(1.0 - raw, abs=1e-9)
+    # the flag before the recording: the recording is not taken for the bounds
+    first = _wastseg("eval", "--no-paper", "--by-size", str(small_recording))
+    assert first.returncode == 0, first.stderr
+    assert "By object size (visible GT px; COCO areas" in first.stdout
     bad = _wastseg("eval", str(small_recording), "--by-size", "1000,300")
     assert bad.returncode == 2 and "Traceback" not in bad.stderr
     lines = [ln for ln in bad.stderr.splitlines() if ln.startswith("wastseg: error:")]

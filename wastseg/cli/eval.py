@@ -96,6 +96,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     if args.worst < 0:
         raise WastsegError(f"--worst must be >= 0, got {args.worst}")
+    if args.by_size is not None and args.recording is None and args.by_size.endswith(".mcap"):
+        # ``--by-size REC.mcap``: argparse gave the recording to the optional bounds
+        args.recording, args.by_size = args.by_size, "coco"
     if args.by_size is not None:
         try:
             args.size_bounds = parse_size_bounds(args.by_size)
