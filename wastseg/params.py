@@ -247,7 +247,7 @@ class BackgroundParams(StageParams):
         help="boundary: a notch's outline is its blob's for more than this share",
     )
     notch_max_px: int = param(
-        1500,
+        4500,
         min=1,
         max=100000,
         unit="px",
