@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 from scipy import ndimage
 
 from wastseg.background import (
+    FIT_FIELDS,
     Foreground,
     GmmModel,
     PlaneModel,
@@ -68,6 +69,50 @@ def flat_model() -> GmmModel:
 
 
 # -- GMM training ----------------------------------------------------------------------------
+
+
+def _other_value(spec):  # noqa: ANN001, ANN202
+    """A valid value of a BackgroundParams field other than its default."""
+    if spec.choices:
+        return next(c for c in spec.choices if c != spec.default)
+    if spec.type is bool:
+        return not spec.default
+    far = spec.max if spec.default != spec.max else spec.min
+    return spec.type(far) if spec.type is int else float(far)
+
+
+def test_fit_fields_are_exactly_what_the_model_is_fitted_with() -> None:
+    """A tuner keeps the model and searches the other background fields (wastseg.tune): so
+    each field outside FIT_FIELDS must leave the fitted model unchanged, and each inside must
+    change it (on a noisy belt that flaps between two depths and has invalid pixels)."""
+    rng = np.random.default_rng(5)
+    frames = []
+    for i in range(40):
+        d = BELT_M + rng.normal(0, 4 / MM_PER_M, (H, W))
+        d[:, : W // 2] += 0.03 * (i % 3 == 0)  # a flap: a second component on the left
+        d[rng.random((H, W)) < 0.05] = 0.0
+        frames.append(frame(d, i))
+    base = fit_gmm(frames, BackgroundParams())
+    # values of the fit fields that matter on this belt (4 mm noise, 40 frames, a 30 mm flap)
+    telling = dict(
+        n_mixtures=1,
+        history=5,
+        match_sigma=1.0,
+        init_sigma_mm=20.0,
+        complexity_prior=0.2,
+        min_sigma_mm=6.0,
+    )
+    assert set(telling) == set(FIT_FIELDS)
+    for spec in BackgroundParams.specs():
+        if spec.name == "mode":
+            continue
+        p = BackgroundParams(**{spec.name: telling.get(spec.name, _other_value(spec))})
+        m = fit_gmm(frames, p)
+        same = m.means_mm.shape == base.means_mm.shape and all(
+            np.array_equal(getattr(m, a), getattr(base, a))
+            for a in ("weights", "means_mm", "vars_mm2")
+        )
+        assert same == (spec.name not in FIT_FIELDS), spec.name
 
 
 def test_constant_belt_gives_one_component_at_its_depth() -> None:

@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import optuna
 import pytest
 
@@ -17,6 +18,7 @@ from wastseg.io import open_recording
 from wastseg.params import Params
 from wastseg.tune import (
     DEFAULT_SPACE,
+    FIXED_KEYS,
     clipped_paper_p,
     open_storage,
     search_space,
@@ -64,10 +66,21 @@ def test_tuning_a_bad_preset_improves_clearly(labeled, tmp_path: Path) -> None:
     assert doc["summary"]["best_value"] == res.best_value and len(doc["trials"]) == 12
 
 
+def test_a_foreground_key_is_searched_with_the_model_kept(labeled) -> None:
+    """A minimum area that drops every object (and no exception for raised ones): the study
+    finds a small one again, on the study's model as it is (the foreground's own keys need no
+    refit)."""
+    items, model = labeled
+    bad = Params().update({"background.min_area_px": 20_000, "background.min_raised_area_px": 0})
+    res = tune(items, model, bad, trials=8, space=["background.min_area_px"], seed=0)
+    assert res.start_value < 0.05  # all but a trace dropped
+    assert res.best_params.background.min_area_px < 1000
+    assert res.best_value > 0.5
+    assert clipped_paper_p(items, model, res.best_params) == pytest.approx(res.best_value)
+
+
 def test_every_suggestion_is_a_valid_params(labeled) -> None:
-    specs = search_space(
-        [s.key for s in Params.specs() if s.stage != "background"]
-    )  # every searchable field
+    specs = search_space([s.key for s in Params.specs() if s.key not in FIXED_KEYS])  # all
     study = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=3))
     for _ in range(30):
         trial = study.ask()
@@ -79,12 +92,37 @@ def test_every_suggestion_is_a_valid_params(labeled) -> None:
         study.tell(trial, 0.0)
 
 
+def test_wide_integer_ranges_are_searched_on_a_log_scale() -> None:
+    """A pixel area from 1 to 1 000 000 px: uniform draws would sit at ~500 000; log-uniform
+    ones at ~1000, and a tenth of them below 4 (the bottom decades are searched too)."""
+    wide = next(s for s in Params.specs() if s.key == "refine.join_min_px")
+    from_zero = next(s for s in Params.specs() if s.key == "background.min_area_px")
+    narrow = next(s for s in Params.specs() if s.key == "ambiguous.max_expansions")
+    assert (wide.min, wide.max) == (1, 1_000_000) and from_zero.min == 0
+    study = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=1))
+    draws: dict[str, list] = {"wide": [], "zero": [], "narrow": []}
+    for _ in range(400):
+        trial = study.ask()
+        draws["wide"].append(suggest(trial, wide))
+        draws["zero"].append(suggest(trial, from_zero))
+        draws["narrow"].append(suggest(trial, narrow))
+        study.tell(trial, 0.0)
+    assert 300 < np.median(draws["wide"]) < 3000
+    assert np.quantile(draws["wide"], 0.1) < 10
+    assert min(draws["zero"]) >= 1 and np.median(draws["zero"]) < 1000  # 0 ("off") not tried
+    lo, hi = narrow.min, narrow.max  # a short range stays uniform, ends included
+    assert hi < 100 and set(draws["narrow"]) == set(range(int(lo), int(hi) + 1))
+
+
 def test_search_space_errors() -> None:
     assert [s.key for s in search_space()] == list(DEFAULT_SPACE)
     with pytest.raises(ParamsError, match=r"unknown parameter 'relabel\.nope'"):
         search_space(["relabel.nope"])
-    with pytest.raises(ParamsError, match=r"'background\.min_area_px' changes the background"):
-        search_space(["background.min_area_px"])
+    # what the model is fitted with stays fixed; the foreground's own background keys do not
+    for key in ("background.n_mixtures", "background.min_sigma_mm", "background.mode"):
+        with pytest.raises(ParamsError, match=rf"'{key}' changes the background model"):
+            search_space([key])
+    assert [s.key for s in search_space(["background.min_area_px"])] == ["background.min_area_px"]
     with pytest.raises(ParamsError, match=r"'relabel\.w_lab' given twice"):
         search_space(["relabel.w_lab", "relabel.w_lab"])
     with pytest.raises(ParamsError, match="no parameter to search"):

@@ -29,6 +29,7 @@ from typing import Any, Final
 import numpy as np
 import optuna
 
+from wastseg.background import FIT_FIELDS
 from wastseg.cache import StageCache
 from wastseg.errors import ParamsError, WastsegError
 from wastseg.metrics import evaluate_frame
@@ -54,11 +55,17 @@ DEFAULT_SPACE: Final[tuple[str, ...]] = (
     "relabel.new_body_px",
 )
 
+#: An integer range whose top is at least this many times its bottom is searched on a log
+#: scale (:func:`suggest`).
+LOG_RATIO: Final = 100
+
 #: Tries to open an RDB storage whose schema another process may be creating.
 _STORAGE_ATTEMPTS: Final = 5
 
-#: Stages that would need the background model refitted; not searchable here.
-_FIXED_STAGES: Final = frozenset({"background"})
+#: Keys that would need the background model fitted again (or another kind of model); not
+#: searchable here. The other background keys act on each frame's foreground with the study's
+#: model as it is, and are searchable.
+FIXED_KEYS: Final = frozenset({"background.mode", *(f"background.{name}" for name in FIT_FIELDS)})
 
 
 @dataclass(frozen=True)
@@ -96,7 +103,8 @@ def search_space(keys: Sequence[str] | None = None) -> tuple[FieldSpec, ...]:
     Raises
     ------
     ParamsError
-        If a key is unknown, repeated, or in the background stage (the model is fixed).
+        If a key is unknown, repeated, or one the background model is fitted with
+        (:data:`FIXED_KEYS`: the model is fixed during a study).
     """
     keys = DEFAULT_SPACE if keys is None else tuple(keys)
     by_key = {s.key: s for s in Params.specs()}
@@ -104,9 +112,11 @@ def search_space(keys: Sequence[str] | None = None) -> tuple[FieldSpec, ...]:
     for k in keys:
         if k not in by_key:
             raise ParamsError(f"search space: unknown parameter {k!r}")
-        if by_key[k].stage in _FIXED_STAGES:
+        if k in FIXED_KEYS:
             raise ParamsError(
-                f"search space: {k!r} changes the background model, which a study keeps fixed"
+                f"search space: {k!r} changes the background model, which a study keeps fixed "
+                "(the foreground's own background keys, e.g. background.min_area_px, can be "
+                "searched)"
             )
         if by_key[k] in out:
             raise ParamsError(f"search space: {k!r} given twice")
@@ -117,13 +127,20 @@ def search_space(keys: Sequence[str] | None = None) -> tuple[FieldSpec, ...]:
 
 
 def suggest(trial: optuna.Trial, spec: FieldSpec) -> Any:
-    """Ask ``trial`` for a value of one parameter inside its declared range."""
+    """Ask ``trial`` for a value of one parameter inside its declared range.
+
+    An integer range that spans :data:`LOG_RATIO` or more (a pixel area from 1 to 100 000, a
+    count) is searched on a log scale, from 1 when it starts at 0 (0, "off", is then not
+    tried): uniform sampling would spend nearly every trial on its top decade."""
     if spec.choices is not None:
         return trial.suggest_categorical(spec.key, list(spec.choices))
     if spec.type is bool:
         return trial.suggest_categorical(spec.key, [False, True])
     if spec.type is int:
         step = max(int(spec.step or 1), 1)
+        low = max(int(spec.min), 1)
+        if step == 1 and int(spec.max) >= LOG_RATIO * low:
+            return trial.suggest_int(spec.key, low, int(spec.max), log=True)
         hi = int(spec.min + (int(spec.max) - int(spec.min)) // step * step)
         return trial.suggest_int(spec.key, int(spec.min), hi, step=step)
     step = float(spec.step) if spec.step else None

@@ -17,10 +17,11 @@ depth-less rims. See docs/algorithm.md, "Background model" and "Foreground bound
 from __future__ import annotations
 
 from wastseg.background._foreground import BackgroundModel, Foreground, foreground
-from wastseg.background._gmm import GmmModel, fit_gmm
+from wastseg.background._gmm import FIT_FIELDS, GmmModel, fit_gmm
 from wastseg.background._plane import PlaneModel, back_project, fit_plane
 
 __all__ = [
+    "FIT_FIELDS",
     "BackgroundModel",
     "Foreground",
     "GmmModel",

@@ -28,6 +28,19 @@ _VERSION: Final = 1
 _VAR_MAX_FACTOR: Final = 5.0
 
 
+#: The :class:`~wastseg.params.BackgroundParams` fields that :func:`fit_gmm` reads: a model is
+#: fitted with them, and changing one means fitting it again. The other background fields act
+#: on the foreground of each frame with the model as it is (so a tuner may search them).
+FIT_FIELDS: Final = (
+    "n_mixtures",
+    "history",
+    "match_sigma",
+    "init_sigma_mm",
+    "complexity_prior",
+    "min_sigma_mm",
+)
+
+
 @dataclass(frozen=True, eq=False)
 class GmmModel:
     """Per-pixel mixture of K Gaussians on depth in millimetres (the empty belt).

@@ -15,7 +15,7 @@ from wastseg.cli._common import (
 from wastseg.cli.eval import _ground_truth_source
 from wastseg.errors import WastsegError
 from wastseg.params import Params
-from wastseg.tune import DEFAULT_SPACE, tune, write_outputs
+from wastseg.tune import DEFAULT_SPACE, FIXED_KEYS, tune, write_outputs
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -45,6 +45,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="KEY,...",
         help="comma-separated stage.field keys to search (default: "
         + ",".join(DEFAULT_SPACE).replace("%", "%%")
+        + "); background keys are searchable but for those the belt model is fitted with ("
+        + ", ".join(sorted(FIXED_KEYS))
         + ")",
     )
     p.add_argument("--frames", type=int, metavar="N", help="tune on at most N labeled frames")
