@@ -396,10 +396,10 @@ class Recording:
         self._gt_idx = self._nearest(self._gt_labels)
         self._meta_idx = self._nearest(self._gt_meta)
         if (self._meta_idx >= 0).any():
-            self._drop_unlabelled_ground_truth(labels_topic, meta_topic)
+            self._drop_ground_truth_without_meta(labels_topic, meta_topic)
         self.has_ground_truth: bool = bool((self._gt_idx >= 0).any())
 
-    def _drop_unlabelled_ground_truth(self, labels_topic: str, meta_topic: str) -> None:
+    def _drop_ground_truth_without_meta(self, labels_topic: str, meta_topic: str) -> None:
         """In a recording whose writer gives each label image its metadata, a label image
         without it is a frame cut short (a truncated file, a corrupt chunk): its scene kind
         and classes are unknown, so it is not used as ground truth (a complex frame would be
