@@ -283,7 +283,8 @@ class _Cancelled(Exception):
 
 
 class Tune(Job):
-    """Run :func:`wastseg.tune.tune` on labeled frames; then score start and best on the worst.
+    """Run :func:`wastseg.tune.tune` on labeled frames (over ``space``, default the library's
+    default space); then score start and best on the worst.
 
     The study runs in a thread of its own, so the worker keeps rendering; :meth:`step` only
     waits a little for it. ``count`` advances trial by trial; cancelling ends the study after
@@ -303,6 +304,7 @@ class Tune(Job):
         model: Any,
         trials: int,
         seed: int = 0,
+        space: Sequence[str] | None = None,
     ) -> None:
         super().__init__(int(trials), f"tuning: {trials} trials on {len(frames)} labeled frames")
         self.sources, self.frames, self.params, self.model = (
@@ -312,6 +314,7 @@ class Tune(Job):
             model,
         )
         self.trials, self.seed = int(trials), int(seed)
+        self.space = list(space) if space else None  # None: wastseg.tune's default space
         self.result: Any = None
         self.before_after: list[tuple[int, int, float, float]] = []
         self._thread: threading.Thread | None = None
@@ -343,6 +346,7 @@ class Tune(Job):
                 self.model,
                 self.params,
                 trials=self.trials,
+                space=self.space,
                 seed=self.seed,
                 callback=progress,
             )

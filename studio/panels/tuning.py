@@ -22,6 +22,7 @@ MAX_TRIALS: Final = 500
 @dataclass
 class TuningPanel:
     trials: Any
+    space: Any
     run: Any
     cancel: Any
     progress: Any
@@ -63,15 +64,21 @@ def describe(state: StudioState, job: Tune) -> str:
     return head + "\n\n" + table + "\n\n" + "\n".join(ba)
 
 
-def start(state: StudioState, trials: int) -> None:
-    """Tune on every labeled frame of the open recordings, from the current params."""
+def start(state: StudioState, trials: int, space: str = "") -> None:
+    """Tune on every labeled frame of the open recordings, from the current params, over the
+    comma-separated ``space`` keys (empty: :data:`wastseg.tune.DEFAULT_SPACE`)."""
     frames = labeled_frames(state.sources)
     if not frames:
         raise StudioError("no labeled frame to tune on")
     n = int(trials)
     if not 1 <= n <= MAX_TRIALS:
         raise StudioError(f"trials must be in 1..{MAX_TRIALS}, got {n}")
-    state.submit(Tune(state.sources, frames, state.params, state.pipeline_model(), n))
+    keys = [k.strip() for k in space.split(",") if k.strip()] or None
+    if keys is not None:
+        from wastseg.tune import search_space  # optuna loads only when a study runs
+
+        search_space(keys)  # an unknown or fixed key: its one-line message, nothing started
+    state.submit(Tune(state.sources, frames, state.params, state.pipeline_model(), n, space=keys))
 
 
 def apply_best(state: StudioState, panel: TuningPanel) -> None:
@@ -87,13 +94,19 @@ def build(server: viser.ViserServer, state: StudioState) -> TuningPanel:
     gui = server.gui
     with gui.add_folder("Tuning"):
         trials = gui.add_number("Trials", DEFAULT_TRIALS, min=1, max=MAX_TRIALS, step=1)
+        space = gui.add_text(
+            "Search keys",
+            "",
+            hint="comma-separated keys such as background.min_area_px,slic.px_per_superpixel; "
+            "empty: the default space (superpixels, edges, regions, relabel weights)",
+        )
         run = gui.add_button("Tune on labeled frames", hint="Optuna against the ground truth")
-        run.on_click(lambda e: act(state, start, state, trials.value))
+        run.on_click(lambda e: act(state, start, state, trials.value, space.value))
         cancel = gui.add_button("Cancel", visible=False)
         cancel.on_click(lambda e: state.cancel_jobs("tune"))
         progress = gui.add_progress_bar(0.0, visible=False, animated=True)
         report = gui.add_markdown("")
         apply = gui.add_button("Apply the best preset", disabled=True)
-    panel = TuningPanel(trials, run, cancel, progress, report, apply)
+    panel = TuningPanel(trials, space, run, cancel, progress, report, apply)
     apply.on_click(lambda e: act(state, apply_best, state, panel))
     return panel

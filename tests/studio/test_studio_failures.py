@@ -188,6 +188,35 @@ def test_error_overlay_colours_the_point_cloud_when_asked(scanned) -> None:
     settle(app)
 
 
+def test_tuning_searches_the_keys_the_operator_names(scanned) -> None:
+    """The search box names the keys: a foreground area that drops every object is found
+    again, and nothing else moves; an unknown or model-fitting key is refused at the click."""
+    app = scanned
+    panel = app.tuning
+    start = app.state.params
+    bad = Params().update({"background.min_area_px": 20_000, "background.min_raised_area_px": 0})
+    app.state.set_params(bad)
+    settle(app)
+    panel.trials.value = 4
+    panel.space.value = "background.min_area_px"
+    press(panel.run)
+    settle(app)
+    job = panel.job
+    assert isinstance(job, Tune) and job.done and not job.error, job and job.error
+    assert job.space == ["background.min_area_px"]
+    res = job.result
+    assert set(res.best_params.diff(bad)) == {"background.min_area_px"}
+    assert res.best_value > res.start_value + 0.3
+    for key, why in (("relabel.nope", "unknown parameter"), ("background.n_mixtures", "fixed")):
+        panel.space.value = key
+        press(panel.run)
+        assert f"'{key}'" in app.state.message and why in app.state.message
+    assert panel.job is job  # nothing new started
+    panel.space.value = ""
+    app.state.set_params(start)
+    settle(app)
+
+
 def test_tuning_runs_beside_the_view_and_cancels(scanned) -> None:
     app = scanned
     panel = app.tuning
