@@ -176,10 +176,13 @@ def test_two_processes_share_one_sqlite_study(small_recording: Path, tmp_path: P
 
 
 def test_cli_tune_errors(small_recording: Path, tmp_path: Path) -> None:
-    base = [sys.executable, "-m", "wastseg", "tune", str(small_recording), "--out", str(tmp_path)]
+    out = tmp_path / "out"
+    base = [sys.executable, "-m", "wastseg", "tune", str(small_recording), "--out", str(out)]
     r = subprocess.run([*base, "--trials", "0"], capture_output=True, text=True, cwd=ROOT)
     assert r.returncode == 2 and "--trials must be >= 1, got 0" in r.stderr
     r = subprocess.run(
         [*base, "--trials", "1", "--space", "slic.bogus"], capture_output=True, text=True, cwd=ROOT
     )
     assert r.returncode == 2 and "unknown parameter 'slic.bogus'" in r.stderr
+    # told before the recording is read: nothing printed, no output folder made
+    assert r.stdout == "" and not out.exists()
