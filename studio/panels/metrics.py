@@ -35,6 +35,10 @@ class MetricsPanel:
             self.summary.content = describe_run(job)
 
 
+#: The summary's paper means, raw and clipped (the ones with intervals).
+_PAPER = ("paper_raw_objects", "paper_clipped_objects")
+
+
 def describe_frame(m: FrameMetrics | None, has_gt: bool) -> str:
     if m is None:
         return "No ground truth for this frame." if not has_gt else "No result yet."
@@ -77,11 +81,17 @@ def describe_run(job: ApplyAll) -> str:
     table = head + "\n\n" + "\n".join(lines)
     if not finished:
         return table
+    # the intervals in a table of their own: beside the means they wrap every row of the
+    # narrow panel onto three lines
+    ci = ["| scenes | P raw 95 % | clipped 95 % |", "|---|---|---|"]
+    for kind, s in summ.items():
+        raw, clipped = (_interval(s.ci.get(a)) for a in _PAPER)
+        ci.append(f"| {kind} | {raw} | {clipped} |")
     note = (
-        "Brackets: 95 % interval over resampled frames. A few small objects decide the raw "
-        "mean; compare parameter sets by the clipped one."
+        "95 % intervals over resampled frames. A few small objects decide the raw mean; "
+        "compare parameter sets by the clipped one."
     )
-    return table + "\n\n" + note + "\n\n" + describe_sizes(job.by_size())
+    return table + "\n\n" + "\n".join(ci) + "\n\n" + note + "\n\n" + describe_sizes(job.by_size())
 
 
 def describe_sizes(classes: list[SizeClass]) -> str:
@@ -101,10 +111,7 @@ def describe_sizes(classes: list[SizeClass]) -> str:
 
 
 def _summary_row(kind: str, s: Summary) -> str:
-    raw, clipped = (
-        f"{fmt(getattr(s, a))} {_interval(s.ci.get(a))}"
-        for a in ("paper_raw_objects", "paper_clipped_objects")
-    )
+    raw, clipped = (fmt(getattr(s, a)) for a in _PAPER)
     return (
         f"| {kind} | {s.n_frames} | {raw} | {clipped} "
         f"| {fmt(s.overlap_f)} | {fmt(s.boundary_f)} | {fmt(s.pct75)} |"
@@ -113,7 +120,7 @@ def _summary_row(kind: str, s: Summary) -> str:
 
 def _interval(ci: tuple[float, float] | None) -> str:
     if ci is None or ci[0] != ci[0] or ci[1] != ci[1]:  # none, or NaN bounds
-        return ""
+        return "\u2013"
     return f"[{fmt(ci[0], digits=2)}, {fmt(ci[1], digits=2)}]"
 
 

@@ -381,16 +381,22 @@ def test_apply_to_all_frames_with_progress_and_summary(fresh, monkeypatch) -> No
     text = app.metrics.summary.content
     assert "All frames (done): 4 / 4" in text
     assert "| complex | 2 |" in text and "| simple | 2 |" in text and "| all | 4 |" in text
-    # the paper columns carry their bootstrap interval, the same one the library computes
-    row = next(line for line in text.splitlines() if line.startswith("| all | 4 |"))
-    m = re.search(
-        r"\| all \| 4 \| [-\d.]+ \[[-\d.]+, [-\d.]+\] \| ([\d.]+) \[([\d.]+), ([\d.]+)\] \|", row
-    )
-    assert m, row
-    assert float(m[2]) <= float(m[1]) <= float(m[3])  # the clipped mean inside its interval
-    assert "95 % interval over resampled frames" in text
-    # and the objects by size: the library's classes of the run's frames
     (job,) = [j for j in jobs if j.kind == "apply"]
+    # the paper means, and in a table of their own their bootstrap intervals: the library's
+    row = next(line for line in text.splitlines() if line.startswith("| all | 4 |"))
+    m = re.search(r"\| all \| 4 \| [-\d.]+ \| ([\d.]+) \|", row)
+    assert m, row
+    ci = job.summary(ci=True)["all"].ci
+    lo, hi = ci["paper_clipped_objects"]
+    assert lo <= float(m[1]) <= hi  # the clipped mean inside its interval
+    assert "| scenes | P raw 95 % | clipped 95 % |" in text
+    rlo, rhi = ci["paper_raw_objects"]
+    assert (
+        f"| all | [{fmt(rlo, digits=2)}, {fmt(rhi, digits=2)}] "
+        f"| [{fmt(lo, digits=2)}, {fmt(hi, digits=2)}] |"
+    ) in text
+    assert "95 % intervals over resampled frames" in text
+    # and the objects by size: the library's classes of the run's frames
     expected = by_size([r.metrics for r in job.rows if r.metrics is not None])
     assert sum(c.n_objects for c in expected) > 0
     sizes = text.split("**By object size**")[1]
