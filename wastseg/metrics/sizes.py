@@ -19,7 +19,7 @@ from typing import Any, Final
 import numpy as np
 
 from wastseg.metrics.frame import ERROR_KINDS, FrameMetrics, _json_float
-from wastseg.metrics.summary import CI_LEVEL, CI_RESAMPLES, _bounds, _draws
+from wastseg.metrics.summary import CI_LEVEL, CI_RESAMPLES, _bounds, _drawn_mean, _draws
 
 #: COCO's area bounds (px): small < 32², medium < 96², large >= 96².
 COCO_AREA_BOUNDS: Final = (32**2, 96**2)
@@ -181,10 +181,8 @@ def by_size(
     intervals: list[dict[str, tuple[float, float]]] = [{} for _ in range(n_cls)]
     if ci:
         idx = _draws(len(frames), CI_LEVEL, CI_RESAMPLES, seed, "by_size")
-        n_drawn = cnt[idx].sum(axis=1)  # (resamples, classes)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            raw_b = raw[idx].sum(axis=1) / n_drawn
-            clip_b = clip[idx].sum(axis=1) / n_drawn
+        # (resamples, classes)
+        raw_b, clip_b = _drawn_mean(raw, cnt, idx), _drawn_mean(clip, cnt, idx)
         for c in range(n_cls):
             intervals[c] = {
                 "paper_raw": _bounds(raw_b[:, c], CI_LEVEL),

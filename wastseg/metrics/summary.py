@@ -236,11 +236,8 @@ def _resampled(frames: Sequence[FrameMetrics], idx: np.ndarray) -> dict[str, np.
     """Each :data:`CI_FIELDS` mean over every resample (row of ``idx``); NaN where undefined."""
     p = [np.array([o.p_paper for o in fm.objects], dtype=np.float64) for fm in frames]
     n = np.array([len(x) for x in p], dtype=np.float64)
-    drawn_n = n[idx].sum(axis=1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        # a resample of frames without objects has no object mean (0 / 0 = NaN)
-        raw = np.array([x.sum() for x in p])[idx].sum(axis=1) / drawn_n
-        clipped = np.array([np.clip(x, 0.0, 1.0).sum() for x in p])[idx].sum(axis=1) / drawn_n
+    raw = _drawn_mean(np.array([x.sum() for x in p]), n, idx)
+    clipped = _drawn_mean(np.array([np.clip(x, 0.0, 1.0).sum() for x in p]), n, idx)
     f = np.array([fm.overlap_f for fm in frames], dtype=np.float64)
     bf = np.array([fm.boundary_f for fm in frames], dtype=np.float64)
     return {
@@ -249,6 +246,14 @@ def _resampled(frames: Sequence[FrameMetrics], idx: np.ndarray) -> dict[str, np.
         "overlap_f": f[idx].mean(axis=1),
         "boundary_f": bf[idx].mean(axis=1),
     }
+
+
+def _drawn_mean(sums: np.ndarray, counts: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """Per resample (row of ``idx``), the object mean ``sum of sums / sum of counts`` over the
+    drawn frames. ``sums`` and ``counts`` hold one row per frame, of one value or one per
+    group (e.g. size class); NaN where the drawn frames hold no object (0 / 0)."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return sums[idx].sum(axis=1) / counts[idx].sum(axis=1)
 
 
 def _bounds(stat: np.ndarray, level: float) -> tuple[float, float]:
