@@ -172,9 +172,14 @@ class Evaluation:
                     out[m][kind] = by_size(fms, bounds, ci=ci)
         return out
 
-    def by_size_markdown(self, bounds: Sequence[int] = COCO_AREA_BOUNDS) -> str:
+    def by_size_markdown(
+        self,
+        bounds: Sequence[int] = COCO_AREA_BOUNDS,
+        table: dict[str, dict[str, list[SizeClass]]] | None = None,
+    ) -> str:
         """:meth:`by_size` as a table: one row per (scene kind, method, size class), with the
-        share of the set's raw mean that each class costs."""
+        share of the set's raw mean that each class costs. ``table``: :meth:`by_size` of
+        these ``bounds`` when the caller has it already."""
         coco = tuple(bounds) == COCO_AREA_BOUNDS
         title = (
             "By object size (visible GT px; COCO areas: small < 32², medium < 96², large):"
@@ -186,7 +191,7 @@ class Evaluation:
             "| overlap F | %75 | cost of the raw mean | missed | merged | split |"
         )
         lines = [title, "", head, "|---|---|---|" + "---:|" * 3 + "---|" + "---:|" * 7]
-        table = self.by_size(bounds)
+        table = self.by_size(bounds) if table is None else table
         for kind in self.kinds:
             for m in self.methods:
                 for c in table[m].get(kind, []):

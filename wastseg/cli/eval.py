@@ -217,19 +217,20 @@ def _compare_datasets(pred_dir: Path, gt_dir: Path) -> Evaluation:
 def _report(ev: Evaluation, args: argparse.Namespace) -> None:
     sys.stdout.write(ev.to_markdown())
     bounds = getattr(args, "size_bounds", None)
-    if bounds is not None:
-        sys.stdout.write("\n" + ev.by_size_markdown(bounds))
+    sizes = ev.by_size(bounds) if bounds is not None else None  # bootstrapped once, for both
+    if sizes is not None:
+        sys.stdout.write("\n" + ev.by_size_markdown(bounds, sizes))
     if args.worst:
         for method in (m for m in ev.methods if m not in BASELINES):
             sys.stdout.write("\n" + ev.worst_objects_markdown(method, args.worst))
     if args.json:
         doc = ev.to_dict()
-        if bounds is not None:
+        if sizes is not None:
             doc["by_size"] = {
                 "bounds_px": list(bounds),
                 "table": {
                     m: {k: [c.to_dict() for c in cls] for k, cls in by_kind.items()}
-                    for m, by_kind in ev.by_size(bounds).items()
+                    for m, by_kind in sizes.items()
                 },
             }
         out_path(args.json).write_text(json.dumps(doc, indent=1, allow_nan=False), "utf-8")
