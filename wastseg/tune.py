@@ -92,6 +92,21 @@ class TuneResult:
     space: tuple[FieldSpec, ...]
 
 
+def parse_space(text: str | None) -> list[str] | None:
+    """Comma-separated keys as a user types them (``"a.b, c.d"``), checked by
+    :func:`search_space`; None for no text (the default space).
+
+    Raises
+    ------
+    ParamsError
+        As :func:`search_space`.
+    """
+    keys = [k.strip() for k in (text or "").split(",") if k.strip()] or None
+    if keys is not None:
+        search_space(keys)
+    return keys
+
+
 def search_space(keys: Sequence[str] | None = None) -> tuple[FieldSpec, ...]:
     """The :class:`~wastseg.params.FieldSpec` of each key to search.
 

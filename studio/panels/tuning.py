@@ -73,11 +73,9 @@ def start(state: StudioState, trials: int, space: str = "") -> None:
     n = int(trials)
     if not 1 <= n <= MAX_TRIALS:
         raise StudioError(f"trials must be in 1..{MAX_TRIALS}, got {n}")
-    keys = [k.strip() for k in space.split(",") if k.strip()] or None
-    if keys is not None:
-        from wastseg.tune import search_space  # optuna loads only when a study runs
+    from wastseg.tune import parse_space  # optuna loads only when a study starts
 
-        search_space(keys)  # an unknown or fixed key: its one-line message, nothing started
+    keys = parse_space(space)  # an unknown or fixed key: its one-line message, nothing started
     state.submit(Tune(state.sources, frames, state.params, state.pipeline_model(), n, space=keys))
 
 

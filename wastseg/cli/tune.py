@@ -15,7 +15,7 @@ from wastseg.cli._common import (
 from wastseg.cli.eval import _ground_truth_source
 from wastseg.errors import WastsegError
 from wastseg.params import Params
-from wastseg.tune import DEFAULT_SPACE, FIXED_KEYS, search_space, tune, write_outputs
+from wastseg.tune import DEFAULT_SPACE, FIXED_KEYS, parse_space, tune, write_outputs
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -63,8 +63,7 @@ def run(args: argparse.Namespace) -> int:
     if args.trials < 1:
         raise WastsegError(f"--trials must be >= 1, got {args.trials}")
     start = Params.load(args.params) if args.params else Params.preset("default")
-    space = [k.strip() for k in args.space.split(",") if k.strip()] if args.space else None
-    search_space(space)  # a wrong key is told before any frame is read or folder made
+    space = parse_space(args.space)  # a wrong key is told before any frame is read
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     storage = args.storage or f"sqlite:///{(out / 'study.db').resolve()}"
