@@ -713,6 +713,25 @@ def test_plane_mode_on_a_real_mosd_scene() -> None:
     assert fg.mask[table].mean() < 0.02
 
 
+def test_plane_fit_is_reproducible_on_a_scene_where_threaded_ransac_is_not() -> None:
+    # learn13: with open3d's RANSAC on several threads, 3 runs in 10 ended one inlier apart
+    if not (MOSD / "learn13_depth.png").is_file():
+        pytest.skip(f"real mOSD scenes not available ({MOSD} is absent)")
+    o3d = pytest.importorskip("open3d")
+    depth_mm = cv2.imread(str(MOSD / "learn13_depth.png"), cv2.IMREAD_UNCHANGED)
+    f = frame((depth_mm / MM_PER_M).astype(np.float32), 13, MOSD_INTRINSICS)
+    p = Params().background
+    threads = o3d.utility.get_max_threads()
+    o3d.utility.set_max_threads(4)  # the threaded path (open3d caps it at the core count)
+    before = o3d.utility.get_max_threads()
+    try:
+        planes = {(m.normal.tobytes(), m.offset_m) for m in (fit_plane(f, p) for _ in range(12))}
+        assert o3d.utility.get_max_threads() == before  # the caller's setting is restored
+    finally:
+        o3d.utility.set_max_threads(threads)
+    assert len(planes) == 1
+
+
 # -- synthetic belt recordings ---------------------------------------------------------------
 
 

@@ -1,8 +1,8 @@
 """Support-plane background for scenes without empty-belt frames (table tops, mOSD).
 
-The plane is found by open3d's RANSAC on a seeded random subsample of the frame's valid
-back-projected points, then refined by least squares on all its inliers. Height above the
-plane is positive on the camera side.
+The plane is found by open3d's RANSAC (seeded, on one thread: reproducible) on a seeded random
+subsample of the frame's valid back-projected points, then refined by least squares on all its
+inliers. Height above the plane is positive on the camera side.
 """
 
 from __future__ import annotations
@@ -150,17 +150,24 @@ def fit_plane(frame: Frame, p: BackgroundParams) -> PlaneModel:
     thr_m = p.plane_distance_mm / MM_PER_M
     o3d.utility.random.seed(p.plane_seed)
     cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(sample))
-    coeffs, inliers = cloud.segment_plane(
-        distance_threshold=thr_m, ransac_n=3, num_iterations=PLANE_ITERATIONS
-    )
+    # One thread: open3d's RANSAC shares its seeded sampler between threads, so with several
+    # the hypotheses each iteration tests depend on scheduling. The refinement below then
+    # reached one of two fixed points that differ by an inlier (3 of the 45 mOSD scenes, run
+    # to run); a ground-truth tool must give the same plane for the same frame and seed.
+    threads = o3d.utility.get_max_threads()
+    o3d.utility.set_max_threads(1)
+    try:
+        coeffs, inliers = cloud.segment_plane(
+            distance_threshold=thr_m, ransac_n=3, num_iterations=PLANE_ITERATIONS
+        )
+    finally:
+        o3d.utility.set_max_threads(threads)
     coeffs = np.asarray(coeffs, dtype=np.float64).reshape(-1)
     norm = np.linalg.norm(coeffs[:3])
     if len(inliers) < 3 or not np.isfinite(coeffs).all() or norm == 0:
         raise BackgroundError(f"frame {frame.key!r}: RANSAC found no support plane")
     normal, offset = coeffs[:3] / norm, coeffs[3] / norm
-    # Least squares on the sample's inliers, until the inlier set stops changing. This also
-    # makes the result reproducible: open3d's multi-threaded RANSAC can return slightly
-    # different planes for one seed, which converge to the same inlier set here.
+    # Least squares on the sample's inliers, until the inlier set stops changing.
     inl = np.zeros(len(sample), bool)
     for _ in range(PLANE_REFINE_ROUNDS):
         new = np.abs(sample @ normal + offset) <= thr_m
