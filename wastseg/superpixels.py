@@ -40,6 +40,9 @@ from wastseg.types import MM_PER_M
 
 #: A connectivity fragment smaller than this share of S^2 joins its neighbour (skimage: 0.5).
 MIN_SIZE_FACTOR = 0.3
+#: SLIC windows at most this wide (px; ~2 S + 1, S ~ 4.5 px at 20 px a superpixel) are
+#: scanned as one fixed-width span of this many columns: whole vectors, no remainder loop.
+SLIC_SPAN = 12
 #: OpenCV's 8-bit LAB stores L * 255 / 100, a + 128, b + 128.
 LAB8_TO_LAB = np.array(
     [[100.0 / 255.0, 0, 0, 0], [0, 1.0, 0, -128.0], [0, 0, 1.0, -128.0]], np.float32
@@ -433,9 +436,13 @@ def _slic(lab, depth_mm, wd, region, seeds_y, seeds_x, seed_region, step, compac
     ``wd * depth`` rounded to float32 as before), and every window row is one branch-free
     loop over contiguous planes (which the compiler vectorises): the distance, the same
     expression value for value, compared with the float32 best so far and selected, not
-    branched on. The centres' update after the last assignment is skipped (nothing reads it).
-    Only the runs of region pixels are labelled: the distances are reset and the centre sums
-    taken there only.
+    branched on. A window at most :data:`SLIC_SPAN` columns wide (nearly all of them) is
+    scanned as a span of exactly that many columns holding it (shifted left at the crop's
+    right edge), the columns outside the window selected out like pixels of other regions:
+    a loop of constant length, whole vectors without a remainder loop, the same distances
+    and selections at the window's pixels. The centres' update after the last assignment is
+    skipped (nothing reads it). Only the runs of region pixels are labelled: the distances
+    are reset and the centre sums taken there only.
     """
     h, w = region.shape
     feat = np.empty((4, h, w), np.float64)
@@ -475,6 +482,25 @@ def _slic(lab, depth_mm, wd, region, seeds_y, seeds_x, seed_region, step, compac
             c0, c1, c2, c3 = cf[i, 0], cf[i, 1], cf[i, 2], cf[i, 3]
             ci, yi = cx[i], cy[i]
             m = xb - xa
+            if m <= SLIC_SPAN and w >= SLIC_SPAN:
+                xs = min(xa, w - SLIC_SPAN)  # the span [xs, xs + SLIC_SPAN) holds the window
+                xe = xs + SLIC_SPAN
+                for y in range(ya, yb):
+                    dy2 = (y - yi) ** 2
+                    g0, g1, g2, g3 = f0[y, xs:xe], f1[y, xs:xe], f2[y, xs:xe], f3[y, xs:xe]
+                    rr, dr, lr = region[y, xs:xe], dist[y, xs:xe], label[y, xs:xe]
+                    for t in range(SLIC_SPAN):
+                        x = t + xs
+                        t0 = g0[t] - c0
+                        t1 = g1[t] - c1
+                        t2 = g2[t] - c2
+                        t3 = g3[t] - c3
+                        d = ((x - ci) ** 2 + dy2) * wsp + t0 * t0 + t1 * t1 + t2 * t2 + t3 * t3
+                        o = dr[t]
+                        better = (rr[t] == r) & (d < o) & (x >= xa) & (x < xb)
+                        dr[t] = np.float32(d) if better else o
+                        lr[t] = np.int32(i) if better else lr[t]
+                continue
             for y in range(ya, yb):
                 dy2 = (y - yi) ** 2
                 g0, g1, g2, g3 = f0[y, xa:xb], f1[y, xa:xb], f2[y, xa:xb], f3[y, xa:xb]
