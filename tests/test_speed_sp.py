@@ -110,3 +110,27 @@ def test_slic_span_matches_the_window_rows(shape, px, quantised) -> None:
         for it in (1, 5):
             args = (lab, depth, np.float32(1.0), region, ys, xs, rs, steps, np.float32(10.0), it)
             np.testing.assert_array_equal(_slic(*args), _slic_rows(*args))
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 5, 64, 1000, 30001])
+def test_rank_key_is_the_sorted_keys_entry(n) -> None:
+    from wastseg.edges import _rank_key
+
+    rng = np.random.default_rng(n)
+    for kind in ("full", "close", "equal", "two", "top-bit", "low-bits"):
+        if kind == "full":
+            keys = rng.integers(0, 2**32, n, dtype=np.uint64).astype(np.uint32)
+        elif kind == "close":  # one narrow bin: the depths of one frame
+            keys = (0x44800000 + rng.integers(0, 3000, n)).astype(np.uint32)
+        elif kind == "equal":
+            keys = np.full(n, 0x3F800000, np.uint32)
+        elif kind == "two":
+            keys = rng.choice(np.array([7, 2**31 + 7], np.uint32), n)
+        elif kind == "top-bit":  # smallest and largest differ in bit 31 only
+            keys = np.where(rng.random(n) < 0.5, np.uint32(0), np.uint32(2**31))
+        else:
+            keys = rng.integers(0, 4, n).astype(np.uint32)
+        ref = np.sort(keys)
+        ranks = range(n) if n <= 64 else rng.integers(0, n, 40)
+        for r in ranks:
+            assert _rank_key(keys, int(r)) == ref[r], (kind, r)

@@ -564,43 +564,82 @@ def _second_differences(d, mask, scale):
     return out
 
 
+#: Radix selection: the widest digit (bits; its histograms have 2 ** this many bins).
+RADIX_BITS = 11
+
+
 @njit(cache=True, nogil=True)
-def _low_rank(keys, high, rank, hist):
-    """The key of the given rank (0-based, counted within the keys whose 16 high bits are
-    ``high``) from a histogram of their 16 low bits (``hist``, zeroed here)."""
-    hist[:] = 0
+def _rank_key(keys, rank):
+    """The key of the given rank (0-based) among ``keys`` (uint32, nonempty): a radix
+    selection, digit by digit (:data:`RADIX_BITS` at most) from the highest bit in which the
+    smallest and the largest key differ (the bits above it are common to all); after each
+    digit only the keys of the bin holding the rank go on (copied out without a branch).
+    Each histogram is counted in four interleaved parts: keys of one bin (close depths) do
+    not wait on each other's increments."""
+    lo = keys[0]
+    hi = keys[0]
     for i in range(keys.shape[0]):
-        if keys[i] >> np.uint32(16) == high:
-            hist[keys[i] & np.uint32(0xFFFF)] += 1
-    lo = 0
-    seen = 0
-    while seen + hist[lo] <= rank:
-        seen += hist[lo]
-        lo += 1
-    return np.uint32((np.uint32(high) << np.uint32(16)) | np.uint32(lo))
+        lo = min(lo, keys[i])
+        hi = max(hi, keys[i])
+    top = 0  # the bits below `top` vary, those above are common
+    while top < 32 and (lo ^ hi) >> np.uint32(top) != 0:
+        top += 1
+    cur = keys
+    while top > 0:
+        width = min(RADIX_BITS, top)
+        shift = np.uint32(top - width)
+        nb = 1 << width
+        mask = np.uint32(nb - 1)
+        parts = np.zeros((4, nb), np.int32)
+        m = cur.shape[0]
+        for i in range(0, m - 3, 4):
+            parts[0, (cur[i] >> shift) & mask] += 1
+            parts[1, (cur[i + 1] >> shift) & mask] += 1
+            parts[2, (cur[i + 2] >> shift) & mask] += 1
+            parts[3, (cur[i + 3] >> shift) & mask] += 1
+        for i in range(m - m % 4, m):
+            parts[0, (cur[i] >> shift) & mask] += 1
+        b = 0
+        while True:
+            c = parts[0, b] + parts[1, b] + parts[2, b] + parts[3, b]
+            if rank < c:
+                break
+            rank -= c
+            b += 1
+        top -= width
+        if top == 0:  # the keys left share all bits above this digit: the key is known
+            return (cur[0] & ~mask) | np.uint32(b)
+        nxt = np.empty(c + 1, np.uint32)  # one spare slot: every key is written, some over
+        j = 0
+        for i in range(m):
+            v = cur[i]
+            nxt[j] = v
+            j += np.int64((v >> shift) & mask == b)
+        cur = nxt[:c]
+    return lo  # all keys equal
 
 
 @njit(cache=True, nogil=True)
 def _median32(keys):
     """``np.median`` of the float32 values whose :func:`_float_keys` are ``keys``: the middle
     order statistic, or for an even count the float32 sum of the two middle ones halved,
-    as numpy's mean of the two computes it. The order statistics by a two-level radix
-    selection (16 high bits, then 16 low bits within the high bin): linear and exact."""
+    as numpy's mean of the two computes it. The order statistic of rank ``n // 2`` by a
+    radix selection (:func:`_rank_key`: linear and exact); the one below it is that key
+    again when fewer than ``n // 2`` keys are smaller, else the largest smaller key."""
     n = keys.shape[0]
     k = n // 2
-    hist = np.zeros(65536, np.int32)
-    for i in range(n):
-        hist[keys[i] >> np.uint32(16)] += 1
-    cum = np.zeros(65537, np.int64)
-    for j in range(65536):
-        cum[j + 1] = cum[j] + hist[j]
-    low = np.empty(65536, np.int32)
-    hb = np.searchsorted(cum, k, side="right") - 1  # the high bin holding rank k
-    hi = _key_value(_low_rank(keys, hb, k - cum[hb], low))
+    kh = _rank_key(keys, k)
+    hi = _key_value(kh)
     if n % 2 == 1:
         return hi
-    lb = np.searchsorted(cum, k - 1, side="right") - 1
-    lo = _key_value(_low_rank(keys, lb, k - 1 - cum[lb], low))
+    below = 0
+    kl = np.uint32(0)
+    for i in range(n):
+        v = keys[i]
+        if v < kh:
+            below += 1
+            kl = max(kl, v)
+    lo = hi if below < k else _key_value(kl)
     return np.float32(np.float32(lo + hi) / np.float32(2.0))
 
 

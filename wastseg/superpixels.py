@@ -34,6 +34,7 @@ import numpy as np
 import scipy.sparse as sparse
 from numba import njit
 
+from wastseg.edges import _float_keys, _median32
 from wastseg.labels import grow_box, nonzero_box
 from wastseg.params import SlicParams
 from wastseg.types import MM_PER_M
@@ -201,31 +202,20 @@ def _feature_crop(
 
 @njit(cache=True, nogil=True)
 def _median_where(values, where):
-    """``np.median(values[where != 0])`` (float32; 0.0 when ``where`` is all 0), by selection:
-    the middle order statistic(s), and for an even count their float32 sum halved, as
-    numpy's mean of the two computes it."""
+    """``np.median(values[where != 0])`` (float32; 0.0 when ``where`` is all 0; no NaN, and
+    the sign of a zero median aside) by the radix selection of
+    :func:`wastseg.edges._median32`: the middle order statistic(s), and for an even count
+    their float32 sum halved, as numpy's mean of the two computes it."""
     h, w = values.shape
+    v = np.empty(h * w + 1, np.float32)  # one gathering pass, without a branch
     n = 0
     for y in range(h):
         for x in range(w):
-            if where[y, x] != 0:
-                n += 1
+            v[n] = values[y, x]
+            n += where[y, x] != 0
     if n == 0:
         return np.float32(0.0)
-    v = np.empty(n, np.float32)
-    n = 0
-    for y in range(h):
-        for x in range(w):
-            if where[y, x] != 0:
-                v[n] = values[y, x]
-                n += 1
-    k = n // 2
-    part = np.partition(v, k)
-    hi = part[k]
-    if n % 2 == 1:
-        return hi
-    lo = part[:k].max()  # the elements before the k-th are the k smallest
-    return np.float32(np.float32(lo + hi) / np.float32(2.0))
+    return _median32(_float_keys(v[:n]))
 
 
 @njit(cache=True, nogil=True)
