@@ -986,8 +986,10 @@ def _seed_kernel(
     cring = np.zeros((3, 4, w), np.float32)
     sbest = np.zeros(w, np.float32)
     cbest = np.zeros(w, np.float32)
-    ra = np.empty(w, np.int64)
-    rb = np.empty(w, np.int64)
+    # the runs of rows y + 1 and y (slots (y + 1) % 2 and y % 2): each row's found once
+    ra2 = np.empty((2, w), np.int64)
+    rb2 = np.empty((2, w), np.int64)
+    nr2 = np.zeros(2, np.int64)
     flags = np.zeros((4, w), np.uint8)
     zero = np.float32(0.0)
     # responses below the weak level only matter when that level is <= 0
@@ -1000,7 +1002,9 @@ def _seed_kernel(
     for y in range(-1, h):
         ny = y + 1  # compute row y + 1 (its slot held row y - 2, no longer read)
         if ny < h:
+            ra, rb = ra2[ny % 2], rb2[ny % 2]
             nr = _row_runs(key, ny, ra, rb)
+            nr2[ny % 2] = nr
             if steps:
                 sring[ny % 3] = 0.0
                 _step_row(sm, key, r_step, ny, sring[ny % 3], ra, rb, nr)
@@ -1016,7 +1020,7 @@ def _seed_kernel(
             strong[y] = True
         if w0:
             weak[y] = True
-        nr = _row_runs(key, y, ra, rb)
+        ra, rb, nr = ra2[y % 2], rb2[y % 2], nr2[y % 2]  # found as row y + 1 a row ago
         if steps:
             _row_best(sring, i0, i1, i2, y, h, w, thin, s_floor, sbest, ra, rb, nr)
         if creases:
