@@ -7,13 +7,42 @@ import numpy as np
 import pytest
 from numba import njit
 
-from wastseg.superpixels import _centre_sums, _region_runs, _seeds, _slic
+from wastseg.superpixels import _centre_sums, _seeds, _slic
+
+
+@njit(cache=True, nogil=True)
+def _region_runs(region):
+    """Rows, starts and ends (int64) of the runs of ``region > 0`` along the rows, in
+    raster order."""
+    h, w = region.shape
+    m = 0
+    for y in range(h):
+        for x in range(w):
+            if region[y, x] > 0 and (x == 0 or region[y, x - 1] <= 0):
+                m += 1
+    run_y = np.empty(m, np.int64)
+    run_a = np.empty(m, np.int64)
+    run_b = np.empty(m, np.int64)
+    e = 0
+    for y in range(h):
+        x = 0
+        while x < w:
+            if region[y, x] <= 0:
+                x += 1
+                continue
+            run_y[e], run_a[e] = y, x
+            while x < w and region[y, x] > 0:
+                x += 1
+            run_b[e] = x
+            e += 1
+    return run_y, run_a, run_b
 
 
 @njit(cache=True, nogil=True, fastmath=True, error_model="numpy")
 def _slic_rows(lab, depth_mm, wd, region, seeds_y, seeds_x, seed_region, step, compactness, it):
-    """``_slic`` as it was before its fixed-width window span: every window row one loop
-    over exactly the window's columns (the reference)."""
+    """``_slic`` as it was before its fixed-width window span and before it took the runs of
+    one mask id from ``_seeds``: every window row one loop over exactly the window's
+    columns, on the runs of ``region > 0`` (the reference)."""
     h, w = region.shape
     feat = np.empty((4, h, w), np.float64)
     for y in range(h):
@@ -90,8 +119,8 @@ def _slic_inputs(rng, shape, px, quantised):
     if quantised:  # ties: equal distances from neighbouring centres
         lab = np.round(lab / 10).astype(np.float32) * 10
         depth = np.round(depth / 10).astype(np.float32) * 10
-    ys, xs, rs, step = _seeds(region, px)
-    return lab, depth, region, ys, xs, rs, step[rs].astype(np.float32)
+    ys, xs, rs, step, runs = _seeds(region, px)
+    return lab, depth, region, ys, xs, rs, step[rs].astype(np.float32), runs
 
 
 @pytest.mark.parametrize(
@@ -104,12 +133,12 @@ def test_slic_span_matches_the_window_rows(shape, px, quantised) -> None:
     # span shifted left) and wide windows (px 200: S ~ 14, the row loop) all answer alike
     rng = np.random.default_rng(shape[0] * shape[1] + px)
     for _ in range(5):
-        lab, depth, region, ys, xs, rs, steps = _slic_inputs(rng, shape, px, quantised)
+        lab, depth, region, ys, xs, rs, steps, runs = _slic_inputs(rng, shape, px, quantised)
         if len(ys) == 0:
             continue
         for it in (1, 5):
             args = (lab, depth, np.float32(1.0), region, ys, xs, rs, steps, np.float32(10.0), it)
-            np.testing.assert_array_equal(_slic(*args), _slic_rows(*args))
+            np.testing.assert_array_equal(_slic(*args, *runs), _slic_rows(*args))
 
 
 @pytest.mark.parametrize("n", [1, 2, 3, 5, 64, 1000, 30001])
@@ -134,3 +163,21 @@ def test_rank_key_is_the_sorted_keys_entry(n) -> None:
         ranks = range(n) if n <= 64 else rng.integers(0, n, 40)
         for r in ranks:
             assert _rank_key(keys, int(r)) == ref[r], (kind, r)
+
+
+def test_seeds_give_the_runs_of_one_mask_id() -> None:
+    rng = np.random.default_rng(5)
+    region = rng.integers(0, 3, (30, 50)).astype(np.int32)  # many short runs: arrays grow
+    region[4:20, 5:40] = 1
+    ref = []
+    for y in range(region.shape[0]):
+        x = 0
+        while x < region.shape[1]:
+            a = x
+            while x < region.shape[1] and region[y, x] == region[y, a]:
+                x += 1
+            if region[y, a]:
+                ref.append((y, a, x))
+    runs = _seeds(region, 20)[4]
+    assert all(r.dtype == np.int64 for r in runs)
+    np.testing.assert_array_equal(np.stack(runs, axis=1), np.array(ref))

@@ -154,7 +154,7 @@ def superpixels(
     crop = (slice(y0, y1), slice(x0, x1))
     loc = np.ascontiguousarray(local[crop])
     lab, depth_mm = _feature_crop(rgb[crop], depth[crop], loc > 0, p.sigma)
-    seeds_y, seeds_x, seed_region, step_of_region = _seeds(loc, p.px_per_superpixel)
+    seeds_y, seeds_x, seed_region, step_of_region, runs = _seeds(loc, p.px_per_superpixel)
     raw = _slic(
         lab,
         depth_mm,
@@ -166,6 +166,7 @@ def superpixels(
         step_of_region[seed_region].astype(np.float32),
         np.float32(p.compactness),
         int(p.max_iter),
+        *runs,
     )
     min_size = np.maximum(1, (MIN_SIZE_FACTOR * step_of_region**2)).astype(np.int64)
     sp = np.zeros(loc.shape, np.int32)
@@ -329,18 +330,27 @@ def _validate(
 
 def _seeds(
     local: np.ndarray, px_per_sp: int
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Grid seeds inside every local mask; ``step_of_region[r]`` is the grid step of mask r."""
-    ys, xs, rs, step = _seed_grid(local, int(local.max()) if local.size else 0, float(px_per_sp))
-    return ys, xs, rs, step
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, tuple[np.ndarray, ...]]:
+    """Grid seeds inside every local mask; ``step_of_region[r]`` is the grid step of mask r;
+    also the runs ``(rows, starts, ends)`` of one nonzero mask id along the rows (raster
+    order), found on the way."""
+    ys, xs, rs, step, run_y, run_a, run_b = _seed_grid(
+        local, int(local.max()) if local.size else 0, float(px_per_sp)
+    )
+    return ys, xs, rs, step, (run_y, run_a, run_b)
 
 
 @njit(cache=True, nogil=True)
 def _seed_grid(local, nreg, px_per_sp):
     """Per mask r: n = round(area / px_per_sp), S = sqrt(area / n); a grid of step S centred
     in the mask's bounding box, kept where it falls inside the mask; a mask that no grid point
-    hits gets one seed at its pixel nearest its centroid."""
+    hits gets one seed at its pixel nearest its centroid. Also returns the runs of one
+    nonzero id along the rows (rows, starts, ends; int64, raster order)."""
     h, w = local.shape
+    run_y = np.empty(4 * h + 16, np.int64)  # grown by doubling
+    run_a = np.empty(4 * h + 16, np.int64)
+    run_b = np.empty(4 * h + 16, np.int64)
+    nrun = 0
     area = np.zeros(nreg + 1, np.int64)
     y0 = np.full(nreg + 1, h, np.int64)
     x0 = np.full(nreg + 1, w, np.int64)
@@ -357,6 +367,12 @@ def _seed_grid(local, nreg, px_per_sp):
                 x += 1
             if r == 0:
                 continue
+            if nrun == run_y.shape[0]:
+                run_y = _grown(run_y, nrun)
+                run_a = _grown(run_a, nrun)
+                run_b = _grown(run_b, nrun)
+            run_y[nrun], run_a[nrun], run_b[nrun] = y, a, x
+            nrun += 1
             k = x - a
             area[r] += k
             sy[r] += y * k
@@ -412,11 +428,22 @@ def _seed_grid(local, nreg, px_per_sp):
                             out_y[m], out_x[m] = y, x
             out_r[m] = r
             m += 1
-    return out_y[:m], out_x[:m], out_r[:m], step
+    return out_y[:m], out_x[:m], out_r[:m], step, run_y[:nrun], run_a[:nrun], run_b[:nrun]
+
+
+@njit(cache=True, nogil=True)
+def _grown(a, n):
+    """``a`` (its first ``n`` entries) in an array twice as long."""
+    b = np.empty(2 * a.shape[0], a.dtype)
+    b[:n] = a[:n]
+    return b
 
 
 @njit(cache=True, nogil=True, fastmath=True, error_model="numpy")
-def _slic(lab, depth_mm, wd, region, seeds_y, seeds_x, seed_region, step, compactness, max_iter):
+def _slic(
+    lab, depth_mm, wd, region, seeds_y, seeds_x, seed_region, step, compactness, max_iter,
+    run_y, run_a, run_b,
+):  # fmt: skip
     """SLIC on features (L, a, b, wd * depth_mm); a pixel only joins centres of its region.
 
     Distance ``|f - f_k|^2 + (m / S)^2 |p - p_k|^2`` over a +-S window (Achanta et al.).
@@ -431,8 +458,9 @@ def _slic(lab, depth_mm, wd, region, seeds_y, seeds_x, seed_region, step, compac
     right edge), the columns outside the window selected out like pixels of other regions:
     a loop of constant length, whole vectors without a remainder loop, the same distances
     and selections at the window's pixels. The centres' update after the last assignment is
-    skipped (nothing reads it). Only the runs of region pixels are labelled: the distances
-    are reset and the centre sums taken there only.
+    skipped (nothing reads it). Only the runs of region pixels (``run_y``, ``run_a``,
+    ``run_b``: rows, starts, ends, in raster order, as :func:`_seeds` finds them) are
+    labelled: the distances are reset and the centre sums taken there only.
     """
     h, w = region.shape
     feat = np.empty((4, h, w), np.float64)
@@ -454,9 +482,9 @@ def _slic(lab, depth_mm, wd, region, seeds_y, seeds_x, seed_region, step, compac
     dist = np.full((h, w), np.inf, np.float32)  # off the runs, only ever rewritten as is
     sums = np.zeros((k, 6), np.float64)
     counts = np.zeros(k, np.int64)
-    # the runs of region pixels along the rows: only they are ever labelled (a centre's
-    # window compares and selects at its region's pixels only)
-    run_y, run_a, run_b = _region_runs(region)
+    # the runs of region pixels along the rows (``run_y``, ``run_a``, ``run_b``, raster
+    # order, e.g. those of one region each): only they are ever labelled (a centre's window
+    # compares and selects at its region's pixels only)
     for it in range(max_iter):
         if it > 0:
             for e in range(run_y.shape[0]):
@@ -517,34 +545,6 @@ def _slic(lab, depth_mm, wd, region, seeds_y, seeds_x, seed_region, step, compac
                 for j in range(4):
                     cf[i, j] = sums[i, 2 + j] / counts[i]
     return label
-
-
-@njit(cache=True, nogil=True)
-def _region_runs(region):
-    """Rows, starts and ends (int64) of the runs of ``region > 0`` along the rows, in
-    raster order."""
-    h, w = region.shape
-    m = 0
-    for y in range(h):
-        for x in range(w):
-            if region[y, x] > 0 and (x == 0 or region[y, x - 1] <= 0):
-                m += 1
-    run_y = np.empty(m, np.int64)
-    run_a = np.empty(m, np.int64)
-    run_b = np.empty(m, np.int64)
-    e = 0
-    for y in range(h):
-        x = 0
-        while x < w:
-            if region[y, x] <= 0:
-                x += 1
-                continue
-            run_y[e], run_a[e] = y, x
-            while x < w and region[y, x] > 0:
-                x += 1
-            run_b[e] = x
-            e += 1
-    return run_y, run_a, run_b
 
 
 @njit(cache=True, nogil=True)
