@@ -170,10 +170,10 @@ def superpixels(
     )
     min_size = np.maximum(1, (MIN_SIZE_FACTOR * step_of_region**2)).astype(np.int64)
     sp = np.zeros(loc.shape, np.int32)
-    n = int(_enforce_connectivity(raw, loc, min_size, sp))
+    n = int(_enforce_connectivity(raw, loc, min_size, sp, *runs))
     labels = np.zeros((h, w), np.int32)
     labels[crop] = sp
-    return _features(labels, sp, n, loc, lab, depth_mm, step_of_region, box)
+    return _features(labels, sp, n, loc, lab, depth_mm, step_of_region, box, runs)
 
 
 def _feature_crop(
@@ -585,12 +585,14 @@ def _centre_sums(label, f0, f1, f2, f3, sums, counts, run_y, run_a, run_b):
 
 
 @njit(cache=True, nogil=True)
-def _enforce_connectivity(raw, region, min_size, out):
+def _enforce_connectivity(raw, region, min_size, out, run_y, run_a, run_b):
     """4-connected pieces of equal raw label inside one region; small ones join a neighbour.
 
     Achanta's scan: a piece smaller than ``min_size[region]`` joins the piece met before it;
     a small piece met first in its region (no earlier neighbour) joins any neighbour in a
-    second pass. Ids are then made consecutive 1..n; returns n.
+    second pass. Ids are then made consecutive 1..n; returns n. ``out`` must be 0; the scans
+    visit only the runs ``run_y``, ``run_a``, ``run_b`` of region pixels (raster order, as
+    :func:`_seeds` finds them): elsewhere ``out`` stays 0.
     """
     h, w = raw.shape
     y0, y1, x0, x1 = 0, h, 0, w
@@ -601,8 +603,9 @@ def _enforce_connectivity(raw, region, min_size, out):
     next_id = 1
     late_y = []
     late_x = []
-    for y in range(y0, y1):
-        for x in range(x0, x1):
+    for e in range(run_y.shape[0]):  # the region pixels in raster order
+        y = run_y[e]
+        for x in range(run_a[e], run_b[e]):
             r = region[y, x]
             if r == 0 or out[y, x] != 0:
                 continue
@@ -690,23 +693,28 @@ def _enforce_connectivity(raw, region, min_size, out):
         while remap[root] != root:
             root = remap[root]
         new_id[i] = new_id[root]
-    for y in range(y0, y1):
-        for x in range(x0, x1):
-            out[y, x] = new_id[out[y, x]]  # new_id[0] is 0: no branch
+    for e in range(run_y.shape[0]):
+        y = run_y[e]
+        for x in range(run_a[e], run_b[e]):
+            out[y, x] = new_id[out[y, x]]
     return count
 
 
 @njit(cache=True, nogil=True)
-def _accumulate(labels, n, local, lab, depth_mm):
-    """Per-superpixel sums (area, L, a, b, depth, x, y), region, and adjacency codes."""
+def _accumulate(labels, n, local, lab, depth_mm, run_y, run_a, run_b):
+    """Per-superpixel sums (area, L, a, b, depth, x, y), region, and adjacency codes; only
+    the runs ``run_y``, ``run_a``, ``run_b`` of one local mask (raster order, as
+    :func:`_seeds` finds them) hold superpixels."""
     h, w = labels.shape
     sums = np.zeros((n, 7), np.float64)
     region = np.zeros(n, np.int32)
     codes = np.empty(2 * h * w, np.int64)
     m = 0
-    for y in range(h):
-        x = 0
-        while x < w:
+    for e in range(run_y.shape[0]):
+        y = run_y[e]
+        x = run_a[e]
+        end = run_b[e]  # a superpixel lies in one local mask: its runs end by this
+        while x < end:
             v = labels[y, x]
             if v == 0:
                 x += 1
@@ -718,7 +726,7 @@ def _accumulate(labels, n, local, lab, depth_mm):
             s4, s5, s6 = sums[i, 4], sums[i, 5], sums[i, 6]
             region[i] = local[y, x]  # a run lies in one local mask
             below = y + 1 < h
-            while x < w and labels[y, x] == v:
+            while x < end and labels[y, x] == v:
                 s0 += 1.0
                 s1 += lab[y, x, 0]
                 s2 += lab[y, x, 1]
@@ -818,8 +826,9 @@ def _features(
     depth_mm: np.ndarray,
     step_of_region: np.ndarray,
     box: tuple[int, int, int, int],
+    runs: tuple[np.ndarray, ...],
 ) -> Superpixels:
-    sums, region, codes = _accumulate(sp, n, local, lab, depth_mm)
+    sums, region, codes = _accumulate(sp, n, local, lab, depth_mm, *runs)
     area = sums[:, 0].astype(np.int64)
     mean = sums[:, 1:] / np.maximum(sums[:, :1], 1.0)
     mean[:, 4] += box[2]
