@@ -549,19 +549,14 @@ def _second_differences(d, mask, scale):
     row, at pixels of ``mask`` whose three samples are > 0, in raster order."""
     h, w = d.shape
     two = np.float32(2.0)
-    n = 0
-    for y in range(0, h, 2):
-        for x in range(1, w - 1):
-            if mask[y, x] and d[y, x - 1] > 0 and d[y, x] > 0 and d[y, x + 1] > 0:
-                n += 1
-    out = np.empty(n, np.float32)
+    out = np.empty(((h + 1) // 2) * max(w - 2, 0), np.float32)  # one pass: room for all
     n = 0
     for y in range(0, h, 2):
         for x in range(1, w - 1):
             if mask[y, x] and d[y, x - 1] > 0 and d[y, x] > 0 and d[y, x + 1] > 0:
                 out[n] = (d[y, x - 1] - two * d[y, x] + d[y, x + 1]) * scale
                 n += 1
-    return out
+    return out[:n]
 
 
 #: Radix selection: the widest digit (bits; its histograms have 2 ** this many bins).
