@@ -9,7 +9,13 @@ import scipy.sparse as sparse
 
 from wastseg.background._boundary import _rim_points, _rim_votes, _sobel_at
 from wastseg.background._foreground import _hysteresis, _label
-from wastseg.superpixels import LAB8_TO_LAB, _feature_crop, _symmetric_csr, _unique_codes
+from wastseg.superpixels import (
+    LAB8_TO_LAB,
+    _feature_crop,
+    _seeds,
+    _symmetric_csr,
+    _unique_codes,
+)
 
 
 @pytest.mark.parametrize("shape", [(2, 2), (3, 7), (9, 5), (31, 40)])
@@ -108,7 +114,7 @@ def test_feature_crop_matches_the_opencv_expressions(sigma) -> None:
     depth[5:15, 5:15] = 0  # a hole the depth kernel cannot reach at sigma 0.8
     mask = np.zeros(depth.shape, bool)
     mask[2:28, 3:37] = True
-    lab, dmm = _feature_crop(rgb, depth, mask, sigma)
+    lab, dmm = _feature_crop(rgb, depth, mask, sigma, _seeds(mask.astype(np.int32), 20)[4])
     # the reference: the OpenCV/numpy expressions the kernels replaced
     mu8 = mask.view(np.uint8)
     src = cv2.GaussianBlur(rgb, (0, 0), sigma) if sigma > 0 else rgb

@@ -153,8 +153,8 @@ def superpixels(
     y0, y1, x0, x1 = box
     crop = (slice(y0, y1), slice(x0, x1))
     loc = np.ascontiguousarray(local[crop])
-    lab, depth_mm = _feature_crop(rgb[crop], depth[crop], loc > 0, p.sigma)
     seeds_y, seeds_x, seed_region, step_of_region, runs = _seeds(loc, p.px_per_superpixel)
+    lab, depth_mm = _feature_crop(rgb[crop], depth[crop], loc > 0, p.sigma, runs)
     raw = _slic(
         lab,
         depth_mm,
@@ -177,15 +177,23 @@ def superpixels(
 
 
 def _feature_crop(
-    rgb: np.ndarray, depth: np.ndarray, mask: np.ndarray, sigma: float
+    rgb: np.ndarray,
+    depth: np.ndarray,
+    mask: np.ndarray,
+    sigma: float,
+    runs: tuple[np.ndarray, np.ndarray, np.ndarray],
 ) -> tuple[np.ndarray, np.ndarray]:
     # OpenCV for the filters, one numba pass before and one after them for the per-pixel
     # arithmetic (numpy broadcasting, boolean indexing and single-op cv2 calls cost several
-    # ms a frame here); the values are those of the OpenCV expressions they replace.
+    # ms a frame here); the values are those of the OpenCV expressions they replace. `runs`
+    # are the runs of `mask` along the rows in raster order (:func:`_seeds`): the passes
+    # that only act on the mask visit them alone.
     rgb = np.ascontiguousarray(rgb)
     if sigma > 0:  # smoothing the 8-bit colour before LAB: a third of the cost of masked LAB
         rgb = cv2.GaussianBlur(rgb, (0, 0), sigma)
-    valid, dmm, px = _valid_depth_mm(np.ascontiguousarray(depth, np.float32), mask, MM_PER_M, rgb)
+    valid, dmm, px = _valid_depth_mm(
+        np.ascontiguousarray(depth, np.float32), mask, MM_PER_M, rgb, *runs
+    )
     # OpenCV's 8-bit LAB is a function of each pixel alone (the same values in any layout):
     # only the mask's pixels, gathered in raster order, are converted
     lab8 = cv2.cvtColor(px[None], cv2.COLOR_RGB2LAB)[0] if len(px) else px  # one long row
@@ -193,7 +201,7 @@ def _feature_crop(
     dnum = cv2.GaussianBlur(dmm, (0, 0), s)
     dden = cv2.GaussianBlur(valid, (0, 0), s)
     lab, filled, n_holes = _finish_features(
-        lab8, LAB8_TO_LAB, mask, dnum, dden, dmm, valid, sigma <= 0
+        lab8, LAB8_TO_LAB, mask, dnum, dden, dmm, valid, sigma <= 0, *runs
     )
     if n_holes:
         holes = mask & ~(dden > 1e-3)
@@ -220,9 +228,10 @@ def _median_where(values, where):
 
 
 @njit(cache=True, nogil=True)
-def _valid_depth_mm(depth, mask, scale, rgb):
+def _valid_depth_mm(depth, mask, scale, rgb, run_y, run_a, run_b):
     """``valid`` = float32 1/0 (depth > 0 inside ``mask``), ``depth * scale * valid``, and
-    the ``rgb`` of the ``mask`` pixels in raster order ((n, 3) uint8)."""
+    the ``rgb`` of the ``mask`` pixels in raster order ((n, 3) uint8), gathered along the
+    runs ``run_y``, ``run_a``, ``run_b`` of ``mask`` (raster order)."""
     h, w = depth.shape
     valid = np.empty((h, w), np.float32)
     dmm = np.empty((h, w), np.float32)
@@ -238,22 +247,23 @@ def _valid_depth_mm(depth, mask, scale, rgb):
             dmm[y, x] = (s * z) * v
     px = np.empty((n, 3), np.uint8)
     k = 0
-    for y in range(h):
-        for x in range(w):
-            if mask[y, x]:
-                px[k, 0] = rgb[y, x, 0]
-                px[k, 1] = rgb[y, x, 1]
-                px[k, 2] = rgb[y, x, 2]
-                k += 1
+    for e in range(run_y.shape[0]):
+        y = run_y[e]
+        for x in range(run_a[e], run_b[e]):
+            px[k, 0] = rgb[y, x, 0]
+            px[k, 1] = rgb[y, x, 1]
+            px[k, 2] = rgb[y, x, 2]
+            k += 1
     return valid, dmm, px
 
 
 @njit(cache=True, nogil=True)
-def _finish_features(lab8, m, mask, dnum, dden, dmm, valid, keep_valid):
+def _finish_features(lab8, m, mask, dnum, dden, dmm, valid, keep_valid, run_y, run_a, run_b):
     """LAB in its units from OpenCV's 8-bit LAB of the ``mask`` pixels in raster order
     (``lab8``, (n, 3); ``m``: diagonal scale and offset) and the normalised depth
     ``dnum / max(dden, 1e-3)`` (``dmm`` itself at valid pixels when ``keep_valid``), both 0
-    off ``mask``; also the number of mask pixels the depth kernel did not reach (holes)."""
+    off ``mask``; also the number of mask pixels the depth kernel did not reach (holes).
+    Only the runs ``run_y``, ``run_a``, ``run_b`` of ``mask`` (raster order) are visited."""
     h, w = mask.shape
     lab = np.zeros((h, w, 3), np.float32)
     filled = np.zeros((h, w), np.float32)
@@ -263,10 +273,9 @@ def _finish_features(lab8, m, mask, dnum, dden, dmm, valid, keep_valid):
     eps = np.float32(1e-3)
     holes = 0
     k = 0
-    for y in range(h):
-        for x in range(w):
-            if not mask[y, x]:
-                continue
+    for e in range(run_y.shape[0]):
+        y = run_y[e]
+        for x in range(run_a[e], run_b[e]):
             lab[y, x, 0] = m00 * np.float32(lab8[k, 0]) + m03
             lab[y, x, 1] = m11 * np.float32(lab8[k, 1]) + m13
             lab[y, x, 2] = m22 * np.float32(lab8[k, 2]) + m23
