@@ -8,14 +8,8 @@ import pytest
 import scipy.sparse as sparse
 
 from wastseg.background._boundary import _rim_points, _rim_votes, _sobel_at
-from wastseg.background._foreground import _hysteresis, _label
-from wastseg.superpixels import (
-    LAB8_TO_LAB,
-    _feature_crop,
-    _seeds,
-    _symmetric_csr,
-    _unique_codes,
-)
+from wastseg.background._foreground import _hysteresis, _hysteresis_state, _label, _rehysteresis
+from wastseg.superpixels import LAB8_TO_LAB, _feature_crop, _seeds, _symmetric_csr, _unique_codes
 
 
 @pytest.mark.parametrize("shape", [(2, 2), (3, 7), (9, 5), (31, 40)])
@@ -76,6 +70,56 @@ def test_hysteresis_numbers_blobs_by_their_first_strong_pixel() -> None:
     assert n == 3
     assert cand.sum() == 5 and not cand[0].any()
     assert lab[2, 0] == lab[3, 3] == 1 and lab[4, 6] == 2
+
+
+def _cv2_hysteresis(height, hi, lo):
+    """Reference: 8-connected components of the weak-or-strong pixels that hold a strong one,
+    numbered in raster order of their first strong pixel."""
+    with np.errstate(invalid="ignore"):
+        strong = height > hi
+        weak = strong | (height > lo)
+    _, comp = cv2.connectedComponents(weak.view(np.uint8), connectivity=8, ltype=cv2.CV_32S)
+    order = comp[strong]  # raster order
+    _, first = np.unique(order, return_index=True)
+    keep = np.unique(order)[np.argsort(first)]
+    lut = np.zeros(comp.max() + 1, np.int32)
+    lut[keep] = np.arange(1, keep.size + 1, dtype=np.int32)
+    return lut[comp] > 0, lut[comp], keep.size + 1
+
+
+def _box(m):
+    ys, xs = np.nonzero(m)
+    return None if ys.size == 0 else (ys.min(), ys.max() + 1, xs.min(), xs.max() + 1)
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_hysteresis_flood_matches_connected_components(seed) -> None:
+    """The run-at-a-time flood gives cv2's components (spirals, combs, single pixels, the
+    frame's edges); after a change of heights within a box holding the candidates, the
+    re-flood from the left state gives what a fresh hysteresis gives."""
+    rng = np.random.default_rng(seed)
+    shape = [(1, 1), (1, 9), (7, 1), (17, 23), (40, 64), (64, 40)][seed % 6]
+    smooth = cv2.GaussianBlur(rng.random(shape).astype(np.float32), (0, 0), 1 + seed % 3)
+    height = (smooth - smooth.mean()) * np.float32(40) + rng.normal(0, 2, shape).astype(np.float32)
+    height[rng.random(shape) < 0.05] = np.nan
+    hi = np.full(shape, 6.0, np.float32)
+    hi[rng.random(shape) < 0.02] = np.nan
+    lo = np.full(shape, 1.0 + seed % 3, np.float32)
+    cand, lab, n, state, box = _hysteresis_state(height, hi, lo)
+    ref_cand, ref_lab, ref_n = _cv2_hysteresis(height, hi, lo)
+    np.testing.assert_array_equal(cand, ref_cand)
+    np.testing.assert_array_equal(lab, ref_lab)
+    assert n == ref_n and box == _box(ref_cand)
+    np.testing.assert_array_equal(_hysteresis(height, hi, lo)[1], ref_lab)
+    if box is None:
+        return
+    y0, y1 = max(box[0] - 2, 0), min(box[1] + 1, shape[0])
+    x0, x1 = max(box[2] - 3, 0), min(box[3] + 2, shape[1])
+    height[y0:y1, x0:x1] += rng.normal(0, 3, (y1 - y0, x1 - x0)).astype(np.float32)
+    again, again_box = _rehysteresis(height, hi, lo, state, (y0, y1, x0, x1))
+    fresh = _cv2_hysteresis(height, hi, lo)[0]
+    np.testing.assert_array_equal(again, fresh)
+    assert again_box == _box(fresh)
 
 
 def test_symmetric_csr_is_scipys_canonical_csr() -> None:

@@ -51,7 +51,7 @@ from wastseg.background._gmm import GmmModel
 from wastseg.background._notches import fill_notches
 from wastseg.background._plane import PlaneModel, fit_plane
 from wastseg.errors import BackgroundError
-from wastseg.labels import padded_box
+from wastseg.labels import grow_box
 from wastseg.params import BackgroundParams
 from wastseg.types import MM_PER_M, Frame
 
@@ -264,17 +264,19 @@ def _segment(
     """Steps 1-6 of the module docstring on a height map (mm, NaN = unknown)."""
     hi = np.broadcast_to(hi, height.shape)
     lo = np.broadcast_to(lo, height.shape)
-    cand, lab, n = _hysteresis(height, hi, lo)
+    cand, lab, n, state, cbox = _hysteresis_state(height, hi, lo)
     offset = np.zeros(height.shape, np.float32)
     if p.local_refit and n > 1:
         # the offset is added to ``height`` (this call's own array) where it is written
-        if _local_offset(height, hi, lo, cand, lab, n, p, offset) is not None:
-            cand = _hysteresis_mask(height, hi, lo)
+        rbox = _local_offset(height, hi, lo, cand, cbox, lab, n, p, offset)
+        if rbox is not None:
+            # heights changed only in ``rbox``, which holds the candidates' box
+            cand, cbox = _rehysteresis(height, hi, lo, state, rbox)
     # Steps 3-6 look no further than a few px round the candidates: they run on the
     # candidates' box grown by every step's reach (each step then finds, inside it, the
     # very box it finds in the whole frame), with its origin on even coordinates so that
     # OpenCV's 2x2-block component labelling scans it as it scans the frame.
-    box = padded_box(cand, _crop_margin(p))
+    box = None if cbox is None else grow_box(cbox, _crop_margin(p), height.shape)
     labels = np.zeros(height.shape, np.int32)
     n = 0
     crop_box = None
@@ -364,64 +366,127 @@ def _hysteresis(
     n : int
         Number of components plus one (the background's 0).
     """
-    return _hysteresis_kernel(height, hi, lo, True)
+    cand, lab, n, _, _ = _hysteresis_state(height, hi, lo)
+    return cand, lab, n
+
+
+def _hysteresis_state(
+    height: np.ndarray, hi: np.ndarray, lo: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, int, np.ndarray, tuple[int, int, int, int] | None]:
+    """:func:`_hysteresis`, with the kernel's state image (for :func:`_rehysteresis`) and the
+    bounding box ``(y0, y1, x0, x1)`` of ``cand`` (None if it is empty)."""
+    h, w = height.shape
+    state = np.empty(0, np.uint8)  # the kernel allocates it (zero border)
+    cand, lab, n, state, box = _hysteresis_kernel(height, hi, lo, True, state, 0, h, 0, w)
+    return cand, lab, n, state, (box if box[1] > 0 else None)
+
+
+def _rehysteresis(
+    height: np.ndarray,
+    hi: np.ndarray,
+    lo: np.ndarray,
+    state: np.ndarray,
+    box: tuple[int, int, int, int],
+) -> tuple[np.ndarray, tuple[int, int, int, int] | None]:
+    """The ``cand`` of :func:`_hysteresis` (and its bounding box, None if empty) after
+    ``height`` changed only within ``box``, from the ``state`` that
+    :func:`_hysteresis_state` left (consumed).
+
+    ``box`` must hold the last ``cand``'s box: outside it, no pixel was strong (every strong
+    pixel was reached), and the weak ones are as they were, so only ``box`` is classified
+    again and scanned for strong pixels; the flood still runs over the whole frame.
+    """
+    cand, _, _, _, cbox = _hysteresis_kernel(height, hi, lo, False, state, *box)
+    return cand, (cbox if cbox[1] > 0 else None)
 
 
 @njit(cache=True, nogil=True)
-def _hysteresis_kernel(height, hi, lo, numbered):
-    # Two passes: classify every pixel into a zero-bordered state image (0 below ``lo``,
-    # 1 weak, 2 strong, 3 reached), then flood the weak pixels from every strong pixel not yet
-    # reached, in raster order. The border spares the flood its bounds checks (cv2 connected
-    # components + a lookup cost three full-frame passes more).
+def _hysteresis_kernel(height, hi, lo, numbered, state, y0, y1, x0, x1):
+    # Classify every pixel of the box y0:y1, x0:x1 into a zero-bordered state image (0 below
+    # ``lo``, 1 weak, 2 strong, 3 reached, 4 queued; allocated here when empty, else left by
+    # a previous call and valid outside the box, with no 2 there), then flood the weak pixels
+    # from every strong pixel not yet reached, in raster order, a row run at a time. The
+    # border spares the flood its bounds checks (cv2 connected components + a lookup cost
+    # three full-frame passes more). Also returns the state and cand's box (y0, y1, x0, x1;
+    # all 0 when cand is empty).
     h, w = height.shape
     wp = w + 2
-    state = np.zeros((h + 2) * wp, np.uint8)
-    for y in range(h):
-        row = (y + 1) * wp + 1
-        for x in range(w):
-            v = height[y, x]
-            strong = v > hi[y, x]
-            state[row + x] = np.uint8(strong) + np.uint8(strong | (v > lo[y, x]))
+    if state.shape[0] == 0:
+        state = np.zeros((h + 2) * wp, np.uint8)
+    _classify(height, hi, lo, state, y0, y1, x0, x1)
     cand = np.zeros((h, w), np.bool_)
     lab = np.zeros((h, w) if numbered else (1, 1), np.int32)  # ``numbered``: fill it
-    stack_y = np.empty(h * w, np.int32)
+    stack_y = np.empty(h * w, np.int32)  # a pixel is queued once at most
     stack_x = np.empty(h * w, np.int32)
     n = 1
-    for y in range(h):
+    by0, by1, bx0, bx1 = h, 0, w, 0
+    for y in range(h):  # the whole frame: (no 2 outside the box) faster than the box alone
         row = (y + 1) * wp + 1
         for x in range(w):
             if state[row + x] != 2:
                 continue
-            state[row + x] = 3
-            if numbered:
-                lab[y, x] = n
-            cand[y, x] = True
             stack_y[0] = y
             stack_x[0] = x
             top = 1
             while top > 0:
                 top -= 1
                 qy = stack_y[top]
-                qx = stack_x[top]
-                for dy in range(-1, 2):
-                    k0 = (qy + 1 + dy) * wp + 1 + qx
-                    for dx in range(-1, 2):
-                        s = state[k0 + dx]
-                        if s == 1 or s == 2:
-                            state[k0 + dx] = 3
-                            if numbered:
-                                lab[qy + dy, qx + dx] = n
-                            cand[qy + dy, qx + dx] = True
-                            stack_y[top] = qy + dy
-                            stack_x[top] = qx + dx
+                k = (qy + 1) * wp + 1
+                xl = stack_x[top]
+                if state[k + xl] == 3:
+                    continue
+                # the pixel's run of weak, strong or queued pixels in its row
+                xr = xl
+                while state[k + xl - 1] != 0 and state[k + xl - 1] != 3:
+                    xl -= 1
+                while state[k + xr + 1] != 0 and state[k + xr + 1] != 3:
+                    xr += 1
+                for i in range(xl, xr + 1):
+                    state[k + i] = 3
+                    cand[qy, i] = True
+                    if numbered:
+                        lab[qy, i] = n
+                by0 = min(by0, qy)
+                by1 = max(by1, qy + 1)
+                bx0 = min(bx0, xl)
+                bx1 = max(bx1, xr + 1)
+                # queue one pixel of each run touching it (8-neighbourhood) above and below
+                for ny in (qy - 1, qy + 1):
+                    kn = (ny + 1) * wp + 1
+                    i = xl - 1
+                    while i <= xr + 1:
+                        v = state[kn + i]
+                        if v == 0 or v == 3:
+                            i += 1
+                            continue
+                        if v != 4:
+                            state[kn + i] = 4
+                            stack_y[top] = ny
+                            stack_x[top] = i
                             top += 1
+                        i += 1
+                        while i <= xr + 1 and state[kn + i] != 0 and state[kn + i] != 3:
+                            i += 1
             n += 1
-    return cand, lab, n
+    if by1 == 0:
+        by0 = bx0 = 0
+    return cand, lab, n, state, (by0, by1, bx0, bx1)
 
 
-def _hysteresis_mask(height: np.ndarray, hi: np.ndarray, lo: np.ndarray) -> np.ndarray:
-    """The ``cand`` of :func:`_hysteresis` alone (no component numbers)."""
-    return _hysteresis_kernel(height, hi, lo, False)[0]
+@njit(cache=True, nogil=True)
+def _classify(height, hi, lo, state, y0, y1, x0, x1):
+    """Into the zero-bordered state image (row stride W + 2), within the box y0:y1, x0:x1:
+    0 below ``lo``, 1 weak (above ``lo``), 2 strong (above ``hi``); NaN compares false.
+    Row slices, so that the loop vectorises."""
+    wp = height.shape[1] + 2
+    for y in range(y0, y1):
+        k = (y + 1) * wp + 1
+        st = state[k + x0 : k + x1]
+        hr, hir, lor = height[y, x0:x1], hi[y, x0:x1], lo[y, x0:x1]
+        for x in range(x1 - x0):
+            v = hr[x]
+            strong = v > hir[x]
+            st[x] = np.uint8(strong) + np.uint8(strong | (v > lor[x]))
 
 
 def _local_offset(
@@ -429,6 +494,7 @@ def _local_offset(
     hi: np.ndarray,
     lo: np.ndarray,
     cand: np.ndarray,
+    box: tuple[int, int, int, int] | None,
     lab: np.ndarray,
     n: int,
     p: BackgroundParams,
@@ -441,21 +507,20 @@ def _local_offset(
     give samples ``-height`` of the offset; a plane ``c + a u + b v`` is fitted to them by
     least squares, trimming samples that lie more than the low threshold above or the high
     threshold below it, and evaluated over the zone, clipped to ``p.refit_max_mm``. ``lab``
-    (``n`` labels) numbers the blobs of ``cand``. Zones and rings are computed on every
-    ``REFIT_STRIDE``-th pixel: the belt is smooth, and this keeps a 640x480 frame within its
-    time budget; and only on the strided pixels of the candidates' box grown by the zones'
-    reach and a margin (nothing beyond can be in a zone, and the distance transform there is
-    the whole frame's: every source lies inside).
+    (``n`` labels) numbers the blobs of ``cand``, whose bounding box is ``box``. Zones and
+    rings are computed on every ``REFIT_STRIDE``-th pixel: the belt is smooth, and this keeps
+    a 640x480 frame within its time budget; and only on the strided pixels of the candidates'
+    box grown by the zones' reach and a margin (nothing beyond can be in a zone, and the
+    distance transform there is the whole frame's: every source lies inside).
 
     The offset is written into ``out`` (zeros, the frame's shape) and added to ``height``
-    (in place) within the returned box ``(y0, y1, x0, x1)``; None (both untouched) when no
-    blob has a ring.
+    (in place) within the returned box ``(y0, y1, x0, x1)``, which holds ``box``; None (both
+    untouched) when no blob has a ring.
     """
     s = REFIT_STRIDE
     hgt, wid = height.shape
     reach = np.float32((REFIT_GAP_PX + p.refit_ring_px) / s)
     gap = np.float32(REFIT_GAP_PX / s)
-    box = padded_box(cand, 0)
     if box is None:
         return None
     margin = int(np.ceil(reach)) + 2  # strided px
