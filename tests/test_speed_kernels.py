@@ -21,16 +21,20 @@ def test_sobel_at_matches_cv2_everywhere_including_the_border(shape) -> None:
     np.testing.assert_array_equal(gy, cv2.Sobel(img, cv2.CV_16S, 0, 1, ksize=3)[rr, cc])
 
 
-def test_rim_votes_match_box_filters_and_dilations() -> None:
+@pytest.mark.parametrize("blocky", [False, True])
+def test_rim_votes_match_box_filters_and_dilations(blocky) -> None:
     rng = np.random.default_rng(3)
     lab = rng.integers(0, 4, (23, 29)).astype(np.int32) * (rng.random((23, 29)) < 0.4)
+    if blocky:  # a blob per 12 x 12 block, so that many pixels see a single one
+        lab = np.kron(rng.integers(1, 4, (2, 3)), np.ones((12, 12), np.int32))[:23, :29]
+        lab = (lab * (rng.random(lab.shape) < 0.5)).astype(np.int32)
     obj = lab > 0
     belt = ~obj & (rng.random(lab.shape) < 0.5)
     hgt = np.where(obj | belt, np.float32(3.0), np.float32(np.nan))  # no height: neither
     hgt[obj & (rng.random(lab.shape) < 0.2)] = np.nan  # blob pixels without a height
     obj &= np.isfinite(hgt)
     ys, xs = (a.ravel().astype(np.int32) for a in np.indices(lab.shape))
-    n_obj, n_belt, hi, lo = _rim_votes(ys, xs, lab, hgt, 2, 3, 3)
+    only = _rim_votes(ys, xs, lab, hgt, 2, 3)
 
     def box(m):
         k = cv2.boxFilter(
@@ -38,12 +42,14 @@ def test_rim_votes_match_box_filters_and_dilations() -> None:
         )
         return k[ys, xs]
 
-    np.testing.assert_array_equal(n_obj, box(obj))
-    np.testing.assert_array_equal(n_belt, box(belt))
+    n_obj, n_belt = box(obj), box(belt)
     win = np.ones((7, 7), np.uint8)
-    np.testing.assert_array_equal(hi, cv2.dilate(lab.astype(np.uint16), win)[ys, xs])
+    hi = cv2.dilate(lab.astype(np.uint16), win)[ys, xs].astype(np.int32)
     rev = np.where(lab > 0, 4 - lab, 0).astype(np.uint16)
-    np.testing.assert_array_equal(lo, 4 - cv2.dilate(rev, win)[ys, xs].astype(np.int32))
+    lo = 4 - cv2.dilate(rev, win)[ys, xs].astype(np.int32)
+    takes = (n_obj >= n_belt) & (n_obj > 0) & (hi > 0) & (hi == lo)
+    assert (takes.any() or not blocky) and not takes.all()
+    np.testing.assert_array_equal(only, np.where(takes, hi, 0))
 
 
 def test_label_drops_small_components_and_numbers_in_raster_order() -> None:

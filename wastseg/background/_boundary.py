@@ -190,17 +190,20 @@ def fill_rim(
     ys, xs = _rim_points(lab, hgt, z, dy, dx)
     if len(ys) == 0:
         return labels
-    # Vote of the valid neighbours, and the only blob near enough (no merges): the largest
-    # and the smallest label within r + 2 px.
-    n_obj, n_belt, hi, lo = _rim_votes(ys, xs, lab, hgt, RIM_VOTE_PX // 2, r + 2, n)
-    allowed = (hi > 0) & (hi == lo)
-    if p.projector_side != "none" and p.baseline_m > 0:
-        allowed &= ~_in_shadow(ys, xs, lab, hgt, z, fx * p.baseline_m)
-    take = allowed & (n_obj >= n_belt) & (n_obj > 0)
+    # Vote of the valid neighbours, and the only blob near enough (no merges) where the vote
+    # takes the pixel; then the shadow test where both hold.
+    only = _rim_votes(ys, xs, lab, hgt, RIM_VOTE_PX // 2, r + 2)
+    take = only > 0
     if not take.any():
         return labels
+    ys, xs, only = ys[take], xs[take], only[take]
+    if p.projector_side != "none" and p.baseline_m > 0:
+        take = ~_in_shadow(ys, xs, lab, hgt, z, fx * p.baseline_m)
+        if not take.any():
+            return labels
+        ys, xs, only = ys[take], xs[take], only[take]
     grown = lab.copy()
-    grown[ys[take], xs[take]] = hi[take]
+    grown[ys, xs] = only
     if flip:
         grown = grown[:, ::-1]
     # Components of the grown mask in raster order are the blobs (nothing merged); one made
@@ -253,37 +256,41 @@ def _rim_points(lab, height, z, dy, dx):
 
 
 @njit(cache=True, nogil=True)
-def _rim_votes(ys, xs, lab, height, rv, rl, n):
-    """Per pixel (ys, xs): object and belt pixels (a height, in a blob or not) in its
-    (2 rv + 1)^2 window, and the largest label and smallest blob label (n + 1 if none) in
-    its (2 rl + 1)^2 window; windows clipped to the image (what box filters and dilations
-    with an ignored border give)."""
+def _rim_votes(ys, xs, lab, height, rv, rl):
+    """Per pixel (ys, xs) the blob it may join (int32; 0: none): where its (2 rv + 1)^2 window
+    holds at least as many object pixels (a height, in a blob) as belt pixels (a height, in
+    none) and at least one, the label of the only blob in its (2 rl + 1)^2 window (0 if
+    there are several or none); windows clipped to the image (what box filters and dilations
+    with an ignored border give). The second window is read only where the vote takes the
+    pixel."""
     h, w = lab.shape
     m = ys.shape[0]
-    n_obj = np.zeros(m, np.int64)
-    n_belt = np.zeros(m, np.int64)
-    hi = np.zeros(m, np.int32)
-    lo = np.full(m, n + 1, np.int32)
+    only = np.zeros(m, np.int32)
     for i in range(m):
         y, x = ys[i], xs[i]
+        n_obj = 0
+        n_belt = 0
         for yy in range(max(y - rv, 0), min(y + rv + 1, h)):
             for xx in range(max(x - rv, 0), min(x + rv + 1, w)):
                 if np.isfinite(height[yy, xx]):
                     if lab[yy, xx] > 0:
-                        n_obj[i] += 1
+                        n_obj += 1
                     else:
-                        n_belt[i] += 1
-        a, b = 0, n + 1
+                        n_belt += 1
+        if n_obj == 0 or n_obj < n_belt:
+            continue
+        a = 0  # the largest label and the smallest blob label (-1: none yet)
+        b = -1
         for yy in range(max(y - rl, 0), min(y + rl + 1, h)):
             for xx in range(max(x - rl, 0), min(x + rl + 1, w)):
                 v = lab[yy, xx]
                 if v > a:
                     a = v
-                if 0 < v < b:
+                if v > 0 and (b < 0 or v < b):
                     b = v
-        hi[i] = a
-        lo[i] = b
-    return n_obj, n_belt, hi, lo
+        if a > 0 and a == b:
+            only[i] = a
+    return only
 
 
 def _in_shadow(
