@@ -58,7 +58,8 @@ def test_steps_3_to_6_on_the_candidates_crop_equal_them_on_the_whole_frame(
     f = _frame(_scene(*corner), 0)
     fg = foreground(f, model, p)
     assert fg.n_local >= 2
-    surface, hi, lo = _gmm_levels(model, p)
+    surface, hi, lo, seen = _gmm_levels(model, p)
+    np.testing.assert_array_equal(seen, np.isfinite(surface))
     height = surface - f.depth * np.float32(MM_PER_M)
     height[f.depth <= 0] = np.nan
     cand, _, _ = _hysteresis(height, hi, lo)

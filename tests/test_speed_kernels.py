@@ -8,6 +8,7 @@ import pytest
 import scipy.sparse as sparse
 
 from wastseg.background._boundary import _rim_points, _rim_votes, _sobel_at
+from wastseg.background._depthless import _holes as _depthless_holes
 from wastseg.background._foreground import _hysteresis, _hysteresis_state, _label, _rehysteresis
 from wastseg.superpixels import LAB8_TO_LAB, _feature_crop, _seeds, _symmetric_csr, _unique_codes
 
@@ -50,6 +51,15 @@ def test_rim_votes_match_box_filters_and_dilations(blocky) -> None:
     takes = (n_obj >= n_belt) & (n_obj > 0) & (hi > 0) & (hi == lo)
     assert (takes.any() or not blocky) and not takes.all()
     np.testing.assert_array_equal(only, np.where(takes, hi, 0))
+
+
+def test_depthless_holes_are_invalid_depth_where_observed() -> None:
+    rng = np.random.default_rng(8)
+    depth = rng.choice(np.array([0.0, -1.0, np.nan, 1.2, 1e-9], np.float32), (13, 17))
+    observed = rng.random(depth.shape) < 0.6
+    out = _depthless_holes(depth, observed)
+    assert out.dtype == np.uint8
+    np.testing.assert_array_equal(out, ((depth <= 0) & observed).view(np.uint8))
 
 
 def test_label_drops_small_components_and_numbers_in_raster_order() -> None:

@@ -26,6 +26,7 @@ from typing import Final
 
 import cv2
 import numpy as np
+from numba import njit
 
 from wastseg.labels import consecutive, label_stats
 from wastseg.params import BackgroundParams
@@ -64,7 +65,7 @@ def add_depthless(
     """
     if p.depthless_min_px <= 0:
         return labels, n
-    hole = ((depth <= 0) & observed).view(np.uint8)
+    hole = _holes(depth, observed)
     core = cv2.morphologyEx(hole, cv2.MORPH_OPEN, _DISC)
     if cv2.countNonZero(core) < p.depthless_min_px:
         return labels, n
@@ -97,3 +98,14 @@ def add_depthless(
     if out is None:
         return labels, n
     return consecutive(out), n
+
+
+@njit(cache=True, nogil=True)
+def _holes(depth, observed):
+    """uint8 0/1: ``(depth <= 0) & observed``, in one pass."""
+    h, w = depth.shape
+    out = np.empty((h, w), np.uint8)
+    for y in range(h):
+        for x in range(w):
+            out[y, x] = np.uint8((depth[y, x] <= 0) & observed[y, x])
+    return out

@@ -173,14 +173,12 @@ def foreground(frame: Frame, model: BackgroundModel | None, p: BackgroundParams)
                 f"frame {frame.key!r} (shape {frame.shape}) does not match the background "
                 f"model (shape {model.shape})"
             )
-        surface, hi, lo = _gmm_levels(model, p)
+        surface, hi, lo, seen = _gmm_levels(model, p)
         height = _height_mm(surface, frame.depth, np.float32(MM_PER_M))
         fg = _segment(height, hi, lo, frame, p)
         if p.depthless_min_px <= 0:
             return fg
-        labels, n = add_depthless(
-            np.asarray(fg.local_masks), fg.n_local, frame.depth, np.isfinite(surface), p
-        )
+        labels, n = add_depthless(np.asarray(fg.local_masks), fg.n_local, frame.depth, seen, p)
         if n == fg.n_local:
             return fg
         return Foreground(labels > 0, fg.height_mm, labels, n, fg.belt_offset_mm)
@@ -216,8 +214,9 @@ def _low_ratio(p: BackgroundParams) -> float:
 
 
 def _gmm_levels(model: GmmModel, p: BackgroundParams) -> tuple[np.ndarray, ...]:
-    """Per-pixel belt surface (nearest belt component, mm; NaN if unobserved) and the high and
-    low height thresholds (mm) measured from it. Cached on the model per parameter set."""
+    """Per-pixel belt surface (nearest belt component, mm; NaN if unobserved), the high and
+    low height thresholds (mm) measured from it, and where the surface is observed (bool,
+    ``np.isfinite(surface)``). Cached on the model per parameter set."""
     key = (
         "levels",
         p.background_ratio,
@@ -252,6 +251,7 @@ def _gmm_levels(model: GmmModel, p: BackgroundParams) -> tuple[np.ndarray, ...]:
     levels = tuple(
         np.ascontiguousarray(np.where(seen, a, np.nan), dtype=np.float32) for a in (surface, hi, lo)
     )
+    levels += (np.isfinite(levels[0]),)  # add_depthless's ``observed``, once per model
     while len(cache) >= _MAX_CACHED_LEVELS + 1:  # +1: the digest entry
         cache.pop(next(k for k in cache if k != "key"))
     cache[key] = levels
