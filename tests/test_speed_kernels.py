@@ -9,7 +9,13 @@ import scipy.sparse as sparse
 
 from wastseg.background._boundary import _rim_points, _rim_votes, _sobel_at
 from wastseg.background._depthless import _holes as _depthless_holes
-from wastseg.background._foreground import _hysteresis, _hysteresis_state, _label, _rehysteresis
+from wastseg.background._foreground import (
+    _hysteresis,
+    _hysteresis_state,
+    _label,
+    _rehysteresis,
+    _zones,
+)
 from wastseg.superpixels import LAB8_TO_LAB, _feature_crop, _seeds, _symmetric_csr, _unique_codes
 
 
@@ -136,6 +142,39 @@ def test_hysteresis_flood_matches_connected_components(seed) -> None:
     fresh = _cv2_hysteresis(height, hi, lo)[0]
     np.testing.assert_array_equal(again, fresh)
     assert again_box == _box(fresh)
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_zones_match_cv2_distance_transform_with_component_labels(seed) -> None:
+    """Within the band: cv2's DIST_L2 / mask 5 distances of the strided crop's non-candidates
+    and, per pixel, the lab of the last candidate of its nearest candidates' 8-connected
+    component (ties included); beyond it, a distance beyond it."""
+    rng = np.random.default_rng(seed)
+    h, w = (int(v) for v in rng.integers(1, 70, 2))
+    s = 1 + seed % 2
+    cand = rng.random((h, w)) < rng.uniform(0.0, 0.5)
+    if seed % 4 == 3:  # sparse and blob-like
+        cand = cv2.dilate((rng.random((h, w)) < 0.01).view(np.uint8), np.ones((5, 5), np.uint8))
+        cand = cand.view(bool)
+    lab = rng.integers(1 if seed % 3 else 0, 6, (h, w)).astype(np.int32)
+    hs, ws = (h + s - 1) // s, (w + s - 1) // s
+    ys0, xs0 = int(rng.integers(0, hs)), int(rng.integers(0, ws))
+    ys1, xs1 = int(rng.integers(ys0 + 1, hs + 1)), int(rng.integers(xs0 + 1, ws + 1))
+    band = int(rng.integers(0, 12))
+    dist, zone, n_src = _zones(cand, lab, s, ys0, ys1, xs0, xs1, band)
+    crop = (slice(ys0, ys1), slice(xs0, xs1))
+    src = np.ascontiguousarray(~cand[::s, ::s][crop]).view(np.uint8)
+    assert n_src == int((src == 0).sum())
+    if n_src == 0:
+        return
+    ref, dtl = cv2.distanceTransformWithLabels(src, cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_CCOMP)
+    last = np.zeros(dtl.max() + 1, np.int32)
+    ys, xs = np.nonzero(src == 0)
+    last[dtl[ys, xs]] = lab[::s, ::s][crop][ys, xs]  # raster order: the last one stays
+    near = ref <= band
+    np.testing.assert_array_equal(dist <= band, near)
+    np.testing.assert_array_equal(dist[near], ref[near])
+    np.testing.assert_array_equal(zone[near], last[dtl][near])
 
 
 def test_symmetric_csr_is_scipys_canonical_csr() -> None:

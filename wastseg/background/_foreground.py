@@ -527,16 +527,13 @@ def _local_offset(
     hs, ws = (hgt + s - 1) // s, (wid + s - 1) // s
     ys0, ys1 = max(0, box[0] // s - margin), min(hs, (box[1] - 1) // s + 1 + margin)
     xs0, xs1 = max(0, box[2] // s - margin), min(ws, (box[3] - 1) // s + 1 + margin)
-    not_cand_s = _strided_not(cand, s, ys0, ys1, xs0, xs1)
-    if not_cand_s.all():
+    # zone: the blob whose zone each (strided) pixel is in; ring: belt pixels in it
+    dist, zone, n_src = _zones(cand, lab, s, ys0, ys1, xs0, xs1, int(reach))
+    if n_src == 0:
         return None
-    dist, dtl = cv2.distanceTransformWithLabels(
-        not_cand_s, cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_CCOMP
-    )
-    # nearest[dtl]: the blob whose zone each (strided) pixel is in; ring: belt pixels in it
     at = (slice(ys0 * s, None), slice(xs0 * s, None))
-    nearest, blob, rr, rc, sample, lo_r, hi_r = _ring_samples(
-        dist, dtl, not_cand_s, lab[at], height[at], lo[at], hi[at], s, gap, reach
+    blob, rr, rc, sample, lo_r, hi_r = _ring_samples(
+        dist, zone, height[at], lo[at], hi[at], s, gap, reach
     )
     if len(blob) == 0:
         return None
@@ -554,7 +551,7 @@ def _local_offset(
     b0 = np.where(ok, coef[:, 2] * (s / _REFIT_SCALE_PX), 0).astype(np.float32)
     c0 = np.where(ok, coef[:, 0] - coef[:, 1] * cu - coef[:, 2] * cv, 0).astype(np.float32)
     _eval_planes(
-        dist, dtl, nearest, reach, c0, a0, b0, np.float32(p.refit_max_mm), s, ys0, xs0, out, height
+        dist, zone, reach, c0, a0, b0, np.float32(p.refit_max_mm), s, ys0, xs0, out, height
     )
     return ys0 * s, min(ys1 * s, hgt), xs0 * s, min(xs1 * s, wid)
 
@@ -599,29 +596,227 @@ def _trim(blob, coef, du, dv, sample, lo_r, hi_r, keep):
         keep[i] = 1.0 if (resid >= -lo_r[i]) and (resid <= hi_r[i]) else 0.0
 
 
-@njit(cache=True, nogil=True)
-def _strided_not(cand, s, ys0, ys1, xs0, xs1):
-    """uint8 1 where ``cand[::s, ::s][ys0:ys1, xs0:xs1]`` is False (the distance transform's
-    sources are 0)."""
-    out = np.empty((ys1 - ys0, xs1 - xs0), np.uint8)
-    for y in range(ys0, ys1):
-        for x in range(xs0, xs1):
-            out[y - ys0, x - xs0] = 0 if cand[y * s, x * s] else 1
-    return out
+#: The distance transform's 5x5 chamfer steps (cv2.DIST_L2, mask 5: 1, 1.4, 2.1969) in
+#: OpenCV's 16.16 fixed point, and its "unreached" value.
+_DT_HV: Final = 65536
+_DT_DIAG: Final = 91750
+_DT_LONG: Final = 143976
+_DT_MAX: Final = 0xFFFFFFFF - _DT_LONG
 
 
 @njit(cache=True, nogil=True)
-def _ring_samples(dist, dtl, not_cand_s, lab, height, lo, hi, s, gap, reach):
-    """The blob of each distance-transform label (``nearest``) and, in raster order of the
-    strided ring pixels (in a zone, beyond the gap, height <= the low threshold, NaN never),
-    their blob, strided row and column (of the strided crop ``dist``, whose origin is that of
-    ``lab``, ``height``, ``lo`` and ``hi``), sample ``-height`` and the two thresholds."""
+def _zones(cand, lab, s, ys0, ys1, xs0, xs1, band):
+    """Distance to the nearest candidate and that candidate's blob, on the strided crop
+    ``cand[::s, ::s][ys0:ys1, xs0:xs1]``: what ``cv2.distanceTransformWithLabels`` (DIST_L2,
+    mask 5, DIST_LABEL_CCOMP) of the crop's non-candidates gives, each label then mapped to
+    the ``lab`` of the last candidate (raster order) of its 8-connected component, wherever
+    the distance is at most ``band`` (a whole number of strided px); elsewhere only that it
+    is more. Also returns the number of candidates.
+
+    OpenCV's two chamfer passes run on the pixels within ``band`` px (Chebyshev) of a
+    candidate alone, the others staying unreached: a chamfer distance is no less than the
+    Chebyshev one, so every pixel within ``band`` of a candidate reaches it through such
+    pixels, and ties go the same way (an unreached pixel never wins one)."""
+    h, w = ys1 - ys0, xs1 - xs0
+    # src: 1 at a candidate (a source of the transform), val: its lab, both in a zero border
+    # of 1 px; mixed: two 8-adjacent sources of different labs
+    src = np.zeros((h + 2, w + 2), np.uint8)
+    val = np.zeros((h + 2, w + 2), np.int32)
+    n_src = 0
+    mixed = False
+    for y in range(h):
+        yf = (y + ys0) * s
+        for x in range(w):
+            xf = (x + xs0) * s
+            if not cand[yf, xf]:
+                continue
+            v = lab[yf, xf]
+            src[y + 1, x + 1] = 1
+            val[y + 1, x + 1] = v
+            n_src += 1
+            for yy, xx in ((y + 1, x), (y, x), (y, x + 1), (y, x + 2)):
+                if src[yy, xx] and val[yy, xx] != v:
+                    mixed = True
+    if mixed:
+        # each source takes the lab of its 8-connected component's last source (raster
+        # order): components by a flood a row run at a time (0 unseen, 1 done, 2 queued)
+        seen = np.zeros((h + 2, w + 2), np.uint8)
+        qy = np.empty(n_src, np.int32)  # a source is queued once at most
+        qx = np.empty(n_src, np.int32)
+        run_y = np.empty(n_src, np.int32)
+        run_x0 = np.empty(n_src, np.int32)
+        run_x1 = np.empty(n_src, np.int32)
+        for y0 in range(1, h + 1):
+            for x0 in range(1, w + 1):
+                if not src[y0, x0] or seen[y0, x0]:
+                    continue
+                qy[0], qx[0] = y0, x0
+                top = 1
+                runs = 0
+                last_k, last_v = -1, 0
+                while top > 0:
+                    top -= 1
+                    y, xl = qy[top], qx[top]
+                    if seen[y, xl] == 1:
+                        continue
+                    xr = xl
+                    while src[y, xl - 1] and seen[y, xl - 1] != 1:
+                        xl -= 1
+                    while src[y, xr + 1] and seen[y, xr + 1] != 1:
+                        xr += 1
+                    seen[y, xl : xr + 1] = 1
+                    run_y[runs], run_x0[runs], run_x1[runs] = y, xl, xr
+                    runs += 1
+                    if y * (w + 2) + xr > last_k:
+                        last_k, last_v = y * (w + 2) + xr, val[y, xr]
+                    for ny in (y - 1, y + 1):
+                        i = xl - 1
+                        while i <= xr + 1:
+                            if not src[ny, i] or seen[ny, i] == 1:
+                                i += 1
+                                continue
+                            if seen[ny, i] == 0:
+                                seen[ny, i] = 2
+                                qy[top], qx[top] = ny, i
+                                top += 1
+                            i += 1
+                            while i <= xr + 1 and src[ny, i] and seen[ny, i] != 1:
+                                i += 1
+                for r in range(runs):
+                    val[run_y[r], run_x0[r] : run_x1[r] + 1] = last_v
+    # (else every component is of one blob: its last source's lab is each source's own)
+    # in_band: within ``band`` px (Chebyshev) of a source; col: sources in rows y +- band
+    in_band = np.zeros((h, w), np.uint8)
+    col = np.zeros(w, np.int32)
+    for y in range(min(band, h)):
+        for x in range(w):
+            col[x] += src[y + 1, x + 1]
+    for y in range(h):
+        if y + band < h:
+            for x in range(w):
+                col[x] += src[y + band + 1, x + 1]
+        if y - band - 1 >= 0:
+            for x in range(w):
+                col[x] -= src[y - band, x + 1]
+        c = 0
+        for x in range(min(band, w)):
+            c += col[x] > 0
+        for x in range(w):
+            if x + band < w:
+                c += col[x + band] > 0
+            if x - band - 1 >= 0:
+                c -= col[x - band - 1] > 0
+            in_band[y, x] = c > 0
+    # OpenCV's distanceTransformEx_5x5: a 2-px border of unreached pixels, forward pass
+    # (neighbours above and to the left), backward pass; strict comparisons in its order
+    B = 2
+    wp = w + 2 * B
+    dmax = np.uint32(_DT_MAX)
+    hv, dg, lg = np.uint32(_DT_HV), np.uint32(_DT_DIAG), np.uint32(_DT_LONG)
+    tmp = np.full((h + 2 * B) * wp, dmax, np.uint32)
+    lb = np.zeros((h + 2 * B) * wp, np.int32)
+    for y in range(h):
+        k = (y + B) * wp + B
+        for x in range(w):
+            if not in_band[y, x]:
+                continue
+            j = k + x
+            if src[y + 1, x + 1]:
+                tmp[j] = 0
+                lb[j] = val[y + 1, x + 1]
+                continue
+            t0 = dmax
+            l0 = 0
+            t = tmp[j - 2 * wp - 1] + lg
+            if t0 > t:
+                t0 = t
+                l0 = lb[j - 2 * wp - 1]
+            t = tmp[j - 2 * wp + 1] + lg
+            if t0 > t:
+                t0 = t
+                l0 = lb[j - 2 * wp + 1]
+            t = tmp[j - wp - 2] + lg
+            if t0 > t:
+                t0 = t
+                l0 = lb[j - wp - 2]
+            t = tmp[j - wp - 1] + dg
+            if t0 > t:
+                t0 = t
+                l0 = lb[j - wp - 1]
+            t = tmp[j - wp] + hv
+            if t0 > t:
+                t0 = t
+                l0 = lb[j - wp]
+            t = tmp[j - wp + 1] + dg
+            if t0 > t:
+                t0 = t
+                l0 = lb[j - wp + 1]
+            t = tmp[j - wp + 2] + lg
+            if t0 > t:
+                t0 = t
+                l0 = lb[j - wp + 2]
+            t = tmp[j - 1] + hv
+            if t0 > t:
+                t0 = t
+                l0 = lb[j - 1]
+            tmp[j] = t0
+            lb[j] = l0
+    dist = np.empty((h, w), np.float32)
+    zone = np.empty((h, w), np.int32)
+    scale = np.float32(1.0 / (1 << 16))
+    for y in range(h - 1, -1, -1):
+        k = (y + B) * wp + B
+        for x in range(w - 1, -1, -1):
+            j = k + x
+            t0 = tmp[j]
+            l0 = lb[j]
+            if in_band[y, x] and t0 > hv:
+                t = tmp[j + 2 * wp + 1] + lg
+                if t0 > t:
+                    t0 = t
+                    l0 = lb[j + 2 * wp + 1]
+                t = tmp[j + 2 * wp - 1] + lg
+                if t0 > t:
+                    t0 = t
+                    l0 = lb[j + 2 * wp - 1]
+                t = tmp[j + wp + 2] + lg
+                if t0 > t:
+                    t0 = t
+                    l0 = lb[j + wp + 2]
+                t = tmp[j + wp + 1] + dg
+                if t0 > t:
+                    t0 = t
+                    l0 = lb[j + wp + 1]
+                t = tmp[j + wp] + hv
+                if t0 > t:
+                    t0 = t
+                    l0 = lb[j + wp]
+                t = tmp[j + wp - 1] + dg
+                if t0 > t:
+                    t0 = t
+                    l0 = lb[j + wp - 1]
+                t = tmp[j + wp - 2] + lg
+                if t0 > t:
+                    t0 = t
+                    l0 = lb[j + wp - 2]
+                t = tmp[j + 1] + hv
+                if t0 > t:
+                    t0 = t
+                    l0 = lb[j + 1]
+                tmp[j] = t0
+                lb[j] = l0
+            dist[y, x] = np.float32(t0) * scale
+            zone[y, x] = l0
+    return dist, zone, n_src
+
+
+@njit(cache=True, nogil=True)
+def _ring_samples(dist, zone, height, lo, hi, s, gap, reach):
+    """In raster order of the strided ring pixels (in a zone, beyond the gap, height <= the
+    low threshold, NaN never): their blob, strided row and column (of the strided crop
+    ``dist``, whose origin is that of ``height``, ``lo`` and ``hi``), sample ``-height`` and
+    the two thresholds."""
     hs, ws = dist.shape
-    nearest = np.zeros(dtl.max() + 1, np.int32)
-    for y in range(hs):
-        for x in range(ws):
-            if not_cand_s[y, x] == 0:
-                nearest[dtl[y, x]] = lab[y * s, x * s]
     m = hs * ws  # room for every strided pixel: one pass, the used part returned
     blob = np.empty(m, np.int64)
     rr = np.empty(m, np.int64)
@@ -634,14 +829,14 @@ def _ring_samples(dist, dtl, not_cand_s, lab, height, lo, hi, s, gap, reach):
         for x in range(ws):
             d = dist[y, x]
             if d <= reach and d > gap and height[y * s, x * s] <= lo[y * s, x * s]:
-                blob[i] = nearest[dtl[y, x]]
+                blob[i] = zone[y, x]
                 rr[i] = y
                 rc[i] = x
                 sample[i] = -np.float64(height[y * s, x * s])
                 lo_r[i] = lo[y * s, x * s]
                 hi_r[i] = hi[y * s, x * s]
                 i += 1
-    return nearest, blob[:i], rr[:i], rc[:i], sample[:i], lo_r[:i], hi_r[:i]
+    return blob[:i], rr[:i], rc[:i], sample[:i], lo_r[:i], hi_r[:i]
 
 
 def _fit_planes(
@@ -667,7 +862,7 @@ def _fit_planes(
 
 
 @njit(cache=True, nogil=True)
-def _eval_planes(dist, dtl, nearest, reach, c0, a0, b0, lim, s, ys0, xs0, out, height):
+def _eval_planes(dist, zone, reach, c0, a0, b0, lim, s, ys0, xs0, out, height):
     """Into ``out`` (the frame, float32): ``c0 + a0 x + b0 y`` of the blob of each strided
     pixel (x, y) in a zone (``dist <= reach``; ``dist`` is the strided crop whose origin is
     the strided pixel (xs0, ys0)), clipped to +-``lim``, on its s x s block (what a
@@ -680,7 +875,7 @@ def _eval_planes(dist, dtl, nearest, reach, c0, a0, b0, lim, s, ys0, xs0, out, h
         for x in range(ws):
             if not dist[y, x] <= reach:
                 continue
-            k = nearest[dtl[y, x]]
+            k = zone[y, x]
             v = c0[k] + a0[k] * np.float32(x + xs0) + b0[k] * fy
             if v < -lim:
                 v = -lim
