@@ -31,7 +31,7 @@ import cv2
 import numpy as np
 from numba import njit
 
-from wastseg.labels import nonzero_box, padded_box
+from wastseg.labels import grow_box, nonzero_box, padded_box
 from wastseg.params import BackgroundParams
 
 #: Step test: inner height samples this far (px) inside the pixel along the inward normal.
@@ -56,7 +56,12 @@ SHADOW_SLACK_PX: Final = 1.0
 _NO_LABEL: Final = np.float32(3e38)
 
 
-def refine_steps(cand: np.ndarray, height: np.ndarray, p: BackgroundParams) -> np.ndarray:
+def refine_steps(
+    cand: np.ndarray,
+    height: np.ndarray,
+    p: BackgroundParams,
+    box: tuple[int, int, int, int] | None = None,
+) -> np.ndarray:
     """Remove the belt pixels of the blurred depth steps round each blob.
 
     Parameters
@@ -67,6 +72,9 @@ def refine_steps(cand: np.ndarray, height: np.ndarray, p: BackgroundParams) -> n
         Height above the belt in mm; NaN where unknown.
     p : BackgroundParams
         Uses ``edge_alpha``, ``edge_blur_px`` and ``edge_band_px``.
+    box : tuple of int, optional
+        The bounding box ``(y0, y1, x0, x1)`` of ``cand``, if known (else found; None when
+        ``cand`` is empty).
 
     Returns
     -------
@@ -76,7 +84,7 @@ def refine_steps(cand: np.ndarray, height: np.ndarray, p: BackgroundParams) -> n
         ``cand``; pixels whose inner samples have no height are kept.
     """
     pad = p.edge_band_px + int(EDGE_FAR_PX) + 4
-    box = padded_box(cand, pad)
+    box = padded_box(cand, pad) if box is None else grow_box(box, pad, cand.shape)
     if box is None:
         return cand
     r0, r1, c0, c1 = box

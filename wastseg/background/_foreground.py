@@ -51,7 +51,7 @@ from wastseg.background._gmm import GmmModel
 from wastseg.background._notches import fill_notches
 from wastseg.background._plane import PlaneModel, fit_plane
 from wastseg.errors import BackgroundError
-from wastseg.labels import grow_box
+from wastseg.labels import grow_box, padded_box
 from wastseg.params import BackgroundParams
 from wastseg.types import MM_PER_M, Frame
 
@@ -290,6 +290,7 @@ def _segment(
             frame.depth[crop],
             frame.intrinsics.fx,
             p,
+            (cbox[0] - y0, cbox[1] - y0, cbox[2] - x0, cbox[3] - x0),
         )
     if p.notch_fill and n > 0:
         labels = fill_notches(
@@ -329,13 +330,21 @@ def _crop_margin(p: BackgroundParams) -> int:
 
 
 def _segment_crop(
-    cand: np.ndarray, height: np.ndarray, depth: np.ndarray, fx: float, p: BackgroundParams
+    cand: np.ndarray,
+    height: np.ndarray,
+    depth: np.ndarray,
+    fx: float,
+    p: BackgroundParams,
+    box: tuple[int, int, int, int] | None = None,
 ) -> tuple[np.ndarray, int]:
     """Steps 3-6 on a crop that holds the candidates with :func:`_crop_margin` to spare:
-    the labels of the crop and their number."""
+    the labels of the crop and their number. ``box``: the candidates' bounding box in the
+    crop, if known (else found)."""
+    if box is None:
+        box = padded_box(cand, 0)
     if p.edge_refine:
-        cand = refine_steps(cand, height, p)
-    mask = _fill_holes(cand, height, p.max_hole_px)
+        cand = refine_steps(cand, height, p, box)
+    mask = _fill_holes(cand, height, p.max_hole_px, box)
     mask = _bridge_unmodelled(mask, height, depth)
     if p.open_px > 0:
         r = p.open_px
@@ -944,16 +953,25 @@ def _bridge_unmodelled(mask: np.ndarray, height: np.ndarray, depth: np.ndarray) 
     return out
 
 
-def _fill_holes(mask: np.ndarray, height: np.ndarray, max_hole_px: int) -> np.ndarray:
+def _fill_holes(
+    mask: np.ndarray,
+    height: np.ndarray,
+    max_hole_px: int,
+    box: tuple[int, int, int, int] | None = None,
+) -> np.ndarray:
     """Fill holes of ``mask`` (4-connected parts of its complement that do not reach the image
-    border) of at most ``max_hole_px`` pixels, at least half of which have no height (NaN)."""
-    if max_hole_px <= 0 or not mask.any():
+    border) of at most ``max_hole_px`` pixels, at least half of which have no height (NaN).
+    ``box``: a box ``(y0, y1, x0, x1)`` that holds the mask, if known (else its bounding box
+    is found; None when the mask is empty)."""
+    if max_hole_px <= 0:
         return mask
-    rows = np.flatnonzero(mask.any(axis=1))
-    cols = np.flatnonzero(mask[rows[0] : rows[-1] + 1].any(axis=0))
-    r0, r1, c0, c1 = rows[0], rows[-1] + 1, cols[0], cols[-1] + 1
-    # Within the mask's bounding box padded by one pixel of background, whatever the flood
-    # from the corner does not reach is enclosed by the mask.
+    if box is None:
+        box = padded_box(mask, 0)
+        if box is None:
+            return mask
+    r0, r1, c0, c1 = box
+    # Within a box round the mask padded by one pixel of background, whatever the flood from
+    # the corner does not reach is enclosed by the mask (the same holes in any such box).
     outside = np.zeros((r1 - r0 + 2, c1 - c0 + 2), np.uint8)
     outside[1:-1, 1:-1] = mask[r0:r1, c0:c1]
     flood = np.zeros((outside.shape[0] + 2, outside.shape[1] + 2), np.uint8)
