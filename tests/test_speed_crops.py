@@ -63,7 +63,8 @@ def test_steps_3_to_6_on_the_candidates_crop_equal_them_on_the_whole_frame(
     height = surface - f.depth * np.float32(MM_PER_M)
     height[f.depth <= 0] = np.nan
     cand, _, _ = _hysteresis(height, hi, lo)
-    whole, n = _segment_crop(cand, height, f.depth, K.fx, p)
+    whole, n, box = _segment_crop(cand, height, f.depth, K.fx, p)
+    assert box == nonzero_box(whole, 0)
     assert n == fg.n_local
     np.testing.assert_array_equal(fg.local_masks, whole)
     np.testing.assert_array_equal(fg.height_mm, height)

@@ -73,7 +73,8 @@ def test_label_drops_small_components_and_numbers_in_raster_order() -> None:
     m[0, 9:12] = True  # 3 px: dropped
     m[2:4, 0:5] = True  # 10 px
     m[6:10, 6:11] = True  # 20 px
-    lab, n = _label(m, 5)
+    lab, n, box = _label(m, 5)
+    assert box == (2, 10, 0, 11)
     assert n == 2
     assert lab[2, 0] == 1 and lab[6, 6] == 2 and lab[0, 10] == 0
     assert (lab > 0).sum() == 30

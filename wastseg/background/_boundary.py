@@ -178,12 +178,26 @@ def fill_rim(
         ``labels`` with the added pixels, still N connected components in raster order;
         each added pixel is 8-connected to its blob and no two blobs touch that did not.
     """
-    n = int(labels.max(initial=0))
+    return _fill_rim(labels, height, depth, fx, p, int(labels.max(initial=0)), None)[0]
+
+
+def _fill_rim(
+    labels: np.ndarray,
+    height: np.ndarray,
+    depth: np.ndarray,
+    fx: float,
+    p: BackgroundParams,
+    n: int,
+    tight: tuple[int, int, int, int] | None,
+) -> tuple[np.ndarray, tuple[int, int, int, int] | None]:
+    """:func:`fill_rim` of ``labels`` (``n`` blobs in the box ``tight``, None: find it), and
+    the box ``(y0, y1, x0, x1)`` of the blobs it returns (None when there are none)."""
+    if tight is None:
+        tight = nonzero_box(labels, 0)
+        if tight is None:
+            return labels, None
     pad = p.rim_px + SHADOW_SEARCH_PX + _OCCLUDER_PX + 2
-    box = nonzero_box(labels, pad)
-    if box is None:
-        return labels
-    r0, r1, c0, c1 = box
+    r0, r1, c0, c1 = grow_box(tight, pad, labels.shape)
     lab = labels[r0:r1, c0:c1]
     hgt = height[r0:r1, c0:c1]
     z = depth[r0:r1, c0:c1]
@@ -197,28 +211,30 @@ def fill_rim(
     dy, dx = (a.astype(np.int64) - r for a in np.nonzero(disc))
     ys, xs = _rim_points(lab, hgt, z, dy, dx)
     if len(ys) == 0:
-        return labels
+        return labels, tight
     # Vote of the valid neighbours, and the only blob near enough (no merges) where the vote
     # takes the pixel; then the shadow test where both hold.
     only = _rim_votes(ys, xs, lab, hgt, RIM_VOTE_PX // 2, r + 2)
     take = only > 0
     if not take.any():
-        return labels
+        return labels, tight
     ys, xs, only = ys[take], xs[take], only[take]
     if p.projector_side != "none" and p.baseline_m > 0:
         take = ~_in_shadow(ys, xs, lab, hgt, z, fx * p.baseline_m)
         if not take.any():
-            return labels
+            return labels, tight
         ys, xs, only = ys[take], xs[take], only[take]
     grown = lab.copy()
     grown[ys, xs] = only
     if flip:
         grown = grown[:, ::-1]
+        xs = (c1 - c0 - 1) - xs
     # Components of the grown mask in raster order are the blobs (nothing merged); one made
     # of added pixels only is not connected to its blob and is dropped.
     m, comp = cv2.connectedComponents(
         np.ascontiguousarray(grown > 0).view(np.uint8), connectivity=8, ltype=cv2.CV_32S
     )
+    out = labels.copy()
     if m - 1 != n:
         orig = lab[:, ::-1] if flip else lab
         keep = np.bincount(comp[orig > 0], minlength=m) > 0
@@ -227,10 +243,16 @@ def fill_rim(
         lut[keep] = np.arange(1, int(keep.sum()) + 1, dtype=np.int32)
         comp = np.take(lut, comp)
         m = int(keep.sum()) + 1
-    assert m - 1 == n, "rim fill must neither merge nor split blobs"
-    out = labels.copy()
-    out[r0:r1, c0:c1] = comp
-    return out
+        assert m - 1 == n, "rim fill must neither merge nor split blobs"
+        out[r0:r1, c0:c1] = comp
+        return out, nonzero_box(out, 0)
+    out[r0:r1, c0:c1] = comp  # every added pixel joined its blob
+    return out, (
+        min(tight[0], r0 + int(ys.min())),
+        max(tight[1], r0 + int(ys.max()) + 1),
+        min(tight[2], c0 + int(xs.min())),
+        max(tight[3], c0 + int(xs.max()) + 1),
+    )
 
 
 @njit(cache=True, nogil=True)

@@ -42,7 +42,7 @@ from wastseg.background._boundary import (
     _OCCLUDER_PX,
     EDGE_FAR_PX,
     SHADOW_SEARCH_PX,
-    fill_rim,
+    _fill_rim,
     refine_steps,
 )
 from wastseg.background._depthless import add_depthless
@@ -284,7 +284,7 @@ def _segment(
         y0, x0 = box[0] - box[0] % 2, box[2] - box[2] % 2
         crop = (slice(y0, box[1]), slice(x0, box[3]))
         crop_box = (y0, box[1], x0, box[3])
-        labels[crop], n = _segment_crop(
+        labels[crop], n, tight = _segment_crop(
             np.ascontiguousarray(cand[crop]),
             height[crop],
             frame.depth[crop],
@@ -292,6 +292,8 @@ def _segment(
             p,
             (cbox[0] - y0, cbox[1] - y0, cbox[2] - x0, cbox[3] - x0),
         )
+        if tight is not None:
+            tight = (tight[0] + y0, tight[1] + y0, tight[2] + x0, tight[3] + x0)
     if p.notch_fill and n > 0:
         labels = fill_notches(
             labels,
@@ -303,6 +305,7 @@ def _segment(
             p.notch_min_share,
             p.notch_max_px,
             crop_box,  # the blobs lie in the crop
+            tight,
         )
     if p.dropout_fill and n > 0:
         labels = fill_dropouts(
@@ -336,10 +339,10 @@ def _segment_crop(
     fx: float,
     p: BackgroundParams,
     box: tuple[int, int, int, int] | None = None,
-) -> tuple[np.ndarray, int]:
+) -> tuple[np.ndarray, int, tuple[int, int, int, int] | None]:
     """Steps 3-6 on a crop that holds the candidates with :func:`_crop_margin` to spare:
-    the labels of the crop and their number. ``box``: the candidates' bounding box in the
-    crop, if known (else found)."""
+    the labels of the crop, their number and their bounding box (None if there are none).
+    ``box``: the candidates' bounding box in the crop, if known (else found)."""
     if box is None:
         box = padded_box(cand, 0)
     if p.edge_refine:
@@ -350,10 +353,12 @@ def _segment_crop(
         r = p.open_px
         disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
         mask = cv2.morphologyEx(mask.view(np.uint8), cv2.MORPH_OPEN, disc).view(bool)  # 0/1
-    labels, n = _label(mask, p.min_area_px, height, p.min_raised_area_px, p.min_raised_height_mm)
+    labels, n, tight = _label(
+        mask, p.min_area_px, height, p.min_raised_area_px, p.min_raised_height_mm
+    )
     if p.rim_fill and n > 0:
-        labels = fill_rim(labels, height, depth, fx, p)
-    return labels, n
+        labels, tight = _fill_rim(labels, height, depth, fx, p, n, tight)
+    return labels, n, tight
 
 
 def _hysteresis(
@@ -1039,14 +1044,15 @@ def _label(
     height: np.ndarray | None = None,
     raised_area_px: int = 0,
     raised_mm: float = 0.0,
-) -> tuple[np.ndarray, int]:
-    """8-connected components of at least ``min_area_px`` pixels, numbered 1..N (int32).
+) -> tuple[np.ndarray, int, tuple[int, int, int, int] | None]:
+    """8-connected components of at least ``min_area_px`` pixels, numbered 1..N (int32), N,
+    and their bounding box ``(y0, y1, x0, x1)`` (None if N is 0).
 
     With ``height`` and ``0 < raised_area_px < min_area_px``, a smaller component of at least
     ``raised_area_px`` pixels is kept too when the median of its known heights reaches
     ``raised_mm``."""
     n, lab = cv2.connectedComponents(mask.view(np.uint8), connectivity=8, ltype=cv2.CV_32S)
-    area = _areas(lab, n)  # (cv2's WithStats costs 5x: centroids in double)
+    area, boxes = _areas(lab, n)  # (cv2's WithStats costs 5x: centroids in double)
     keep = area >= min_area_px
     if height is not None and 0 < raised_area_px < min_area_px:
         small = (area >= raised_area_px) & ~keep
@@ -1055,25 +1061,36 @@ def _label(
             keep |= _raised(lab, height, small, area, np.float32(raised_mm))
     keep[0] = False
     n_keep = int(keep.sum())
+    tight = None
+    if n_keep > 0:
+        b = boxes[keep]
+        tight = int(b[:, 0].min()), int(b[:, 1].max()), int(b[:, 2].min()), int(b[:, 3].max())
     if n_keep == n - 1:  # cv2 numbers components 1..n-1 in raster order already
-        return lab, n_keep
+        return lab, n_keep, tight
     lut = np.zeros(n, np.int32)
     lut[keep] = np.arange(1, n_keep + 1, dtype=np.int32)
     _relabel_inplace(lab, lut)
-    return lab, n_keep
+    return lab, n_keep, tight
 
 
 @njit(cache=True, nogil=True)
 def _areas(lab, n):
-    """Pixels of each label 1..n-1 (int64; entry 0, the background, stays 0)."""
+    """Pixels of each label 1..n-1 (int64; entry 0, the background, stays 0) and its
+    bounding box ``(y0, y1, x0, x1)`` ((n, 4) int64; ``(h, 0, w, 0)`` for entry 0)."""
     area = np.zeros(n, np.int64)
     h, w = lab.shape
+    box = np.empty((n, 4), np.int64)
+    box[:, 0], box[:, 1], box[:, 2], box[:, 3] = h, 0, w, 0
     for y in range(h):
         for x in range(w):
             v = lab[y, x]
             if v != 0:
                 area[v] += 1
-    return area
+                box[v, 0] = min(box[v, 0], y)
+                box[v, 1] = max(box[v, 1], y + 1)
+                box[v, 2] = min(box[v, 2], x)
+                box[v, 3] = max(box[v, 3], x + 1)
+    return area, box
 
 
 @njit(cache=True, nogil=True)

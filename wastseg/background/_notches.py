@@ -62,6 +62,7 @@ def fill_notches(
     min_share: float,
     max_px: int,
     within: tuple[int, int, int, int] | None = None,
+    tight: tuple[int, int, int, int] | None = None,
 ) -> np.ndarray:
     """Give each depth-less notch of the module docstring to its blob.
 
@@ -87,6 +88,8 @@ def fill_notches(
     within : (y0, y1, x0, x1), optional
         A box (half-open) outside which ``labels`` is 0, to find the blobs' box in; the whole
         image by default. The result is the same either way.
+    tight : (y0, y1, x0, x1), optional
+        The blobs' bounding box (half-open), if known; ``within`` is then not used.
 
     Returns
     -------
@@ -109,13 +112,13 @@ def fill_notches(
     labels = np.asarray(labels, np.int32)
     out = labels
     h, w = labels.shape
-    a0, a1, b0, b1 = (0, h, 0, w) if within is None else within
-    tight = nonzero_box(labels[a0:a1, b0:b1], 0)
     if tight is None:
-        return labels
-    box = grow_box(
-        (tight[0] + a0, tight[1] + a0, tight[2] + b0, tight[3] + b0), REACH_PX + 1, (h, w)
-    )
+        a0, a1, b0, b1 = (0, h, 0, w) if within is None else within
+        t = nonzero_box(labels[a0:a1, b0:b1], 0)
+        if t is None:
+            return labels
+        tight = (t[0] + a0, t[1] + a0, t[2] + b0, t[3] + b0)
+    box = grow_box(tight, REACH_PX + 1, (h, w))
     # Regions are found in the blobs' box grown by REACH_PX + 1; one that reaches its edge
     # (where that is not the image's edge) reaches too far and is left alone.
     y0, y1, x0, x1 = box
