@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sparse
 
+from wastseg import occlusion
 from wastseg.background._boundary import _rim_points, _rim_votes, _sobel_at
 from wastseg.background._depthless import _holes as _depthless_holes
 from wastseg.background._foreground import (
@@ -305,3 +306,85 @@ def test_rim_points_are_the_open_pixels_under_the_dilated_objects(r: int) -> Non
     wy, wx = np.nonzero(want)  # raster order
     np.testing.assert_array_equal(ys, wy)
     np.testing.assert_array_equal(xs, wx)
+
+
+def _pair_planes_per_pair(normal, first, second, focal_px):
+    """join_hidden's plane tests as they were: every plane solved per pair, by pair."""
+
+    def solve(s):
+        lhs = np.stack(
+            [
+                np.stack([s[:, 4], s[:, 5], s[:, 1]], 1),
+                np.stack([s[:, 5], s[:, 6], s[:, 2]], 1),
+                np.stack([s[:, 1], s[:, 2], s[:, 0]], 1),
+            ],
+            1,
+        )
+        regular = np.linalg.det(lhs) != 0
+        lhs[~regular] = np.eye(3)
+        return np.linalg.solve(lhs, s[:, [7, 8, 3], None])[..., 0], regular
+
+    def unit(planes, z_mm):
+        scale = focal_px / z_mm
+        g = np.stack([-planes[:, 0] * scale, -planes[:, 1] * scale, np.ones(len(planes))], 1)
+        return g / np.linalg.norm(g, axis=1, keepdims=True)
+
+    sa, sb = normal[first], normal[second]
+    own_a, ok_a = solve(sa)
+    own_b, ok_b = solve(sb)
+    joint, ok = solve(sa + sb)
+    ok &= ok_a & ok_b & (np.minimum(sa[:, 0], sb[:, 0]) >= occlusion.MIN_PLANE_PX)
+    npx = sa[:, 0] + sb[:, 0]
+    z_mm = np.where(npx > 0, sa[:, 3] + sb[:, 3], 1.0) / np.maximum(npx, 1.0)
+    up = unit(joint, z_mm)
+    for own in (own_a, own_b):
+        ok &= np.einsum("ij,ij->i", unit(own, z_mm), up) >= np.cos(np.radians(15.0))
+    return ok, joint, own_a, own_b
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_pair_planes_batched_solve_equals_the_per_pair_solves(seed) -> None:
+    """Each label's own plane solved once, in one batch with the pairs' planes: the same bits
+    as the per-pair solves, degenerate (collinear, empty, one-pixel) sets failing as before."""
+    rng = np.random.default_rng(seed)
+    n = 14
+    normal = np.zeros((n, 9))
+    for a in range(1, n):
+        kind = a % 5
+        k = int(rng.integers(1, 400))
+        x, y = rng.uniform(0, 300, k), rng.uniform(0, 200, k)
+        if kind == 1:  # collinear: along a row, a column or a diagonal
+            y = np.full(k, float(rng.integers(0, 200))) if seed % 2 else 0.5 * x + 3.0
+        elif kind == 2:  # few pixels, integer coordinates
+            k = int(rng.integers(1, 4))
+            x, y = rng.integers(0, 50, k).astype(float), rng.integers(0, 50, k).astype(float)
+        if kind == 3 and seed % 3 == 0:
+            continue  # no pixels with depth at all
+        z = 1100.0 + rng.uniform(-0.3, 0.3) * x + rng.uniform(-0.3, 0.3) * y
+        z += rng.normal(0, 2.0, k)
+        normal[a, :6] = [k, x.sum(), y.sum(), z.sum(), (x * x).sum(), (x * y).sum()]
+        normal[a, 6:] = [(y * y).sum(), (x * z).sum(), (y * z).sum()]
+    first, second = np.triu_indices(n, 1)
+    first, second = first[first > 0], second[first > 0]
+    for pick in (slice(0, 1), slice(3, 5), slice(None)):
+        got = occlusion._pair_planes(normal, first[pick], second[pick], 575.0)
+        want = _pair_planes_per_pair(normal, first[pick], second[pick], 575.0)
+        for g, w in zip(got, want, strict=True):
+            np.testing.assert_array_equal(g, w)
+    assert want[0].any() and not want[0].all()  # both outcomes are tested
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_row_ends_are_the_scans_firsts_then_lasts_per_row(seed) -> None:
+    rng = np.random.default_rng(seed)
+    labels = rng.integers(0, 5, (41, 33)).astype(np.int32)
+    labels[rng.random(labels.shape) < 0.6] = 0
+    labels[:, :] *= rng.random(41)[:, None] < 0.7  # rows without any label
+    _, lo, hi, *_ = occlusion._scan(labels, np.zeros(labels.shape), 6, 3)
+    for lab in range(6):
+        rows = np.flatnonzero(hi[lab] >= 0)
+        ends = np.concatenate([lo[lab, rows], hi[lab, rows]])
+        want = np.stack([ends, np.tile(rows, 2)], 1).astype(np.int32)
+        got = occlusion._row_ends(lo, hi, lab)
+        assert got.dtype == np.int32 and got.flags.c_contiguous
+        np.testing.assert_array_equal(got, want)

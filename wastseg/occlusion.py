@@ -331,6 +331,7 @@ def join_hidden(
 
     shave = np.ones((2 * HULL_SHAVE_PX + 1,) * 2, np.uint8)
     hulls: dict[int, np.ndarray] = {}
+    perimeters: dict[int, float] = {}
 
     def solid(where: np.ndarray, gy: np.ndarray, gx: np.ndarray) -> int:
         """How many of the gap pixels ``where`` selects remain after an opening by the
@@ -346,10 +347,13 @@ def join_hidden(
 
     def hull_of(lab: int) -> np.ndarray:
         if lab not in hulls:
-            rows = np.flatnonzero(hi[lab] >= 0)
-            ends = np.concatenate([lo[lab, rows], hi[lab, rows]])
-            hulls[lab] = cv2.convexHull(np.stack([ends, np.tile(rows, 2)], 1).astype(np.int32))
+            hulls[lab] = cv2.convexHull(_row_ends(lo, hi, lab))
         return hulls[lab]
+
+    def perimeter(lab: int) -> float:
+        if lab not in perimeters:
+            perimeters[lab] = cv2.arcLength(hull_of(lab), True)
+        return perimeters[lab]
 
     # the pairs worth a look: boxes at most MAX_GAP_PX apart (the contact test comes later, it
     # needs the hulls)
@@ -385,9 +389,7 @@ def join_hidden(
         a, b = int(first[k]), int(second[k])
         plane, own_a, own_b = joints[k], owns_a[k], owns_b[k]
         ba, bb = boxes[a], boxes[b]
-        if contact[a, b] > MAX_CONTACT_SHARE * min(
-            cv2.arcLength(hull_of(a), True), cv2.arcLength(hull_of(b), True)
-        ):
+        if contact[a, b] > MAX_CONTACT_SHARE * min(perimeter(a), perimeter(b)):
             continue
         n_ab = count[a] + count[b]
         max_gap = p.hidden_max_gap_ratio * n_ab
@@ -505,6 +507,25 @@ def _add_plane_terms(sums, a, x, y, d):
     sums[a, 8] += y * d
 
 
+@njit(cache=True, nogil=True)
+def _row_ends(lo, hi, lab):
+    """The first and last pixel of each row of label ``lab`` ((2 k, 2) int32 x, y: the firsts
+    of its k rows top down, then the lasts) from :func:`_scan`'s ``lo`` and ``hi``."""
+    h = hi.shape[1]
+    k = 0
+    for y in range(h):
+        if hi[lab, y] >= 0:
+            k += 1
+    out = np.empty((2 * k, 2), np.int32)
+    i = 0
+    for y in range(h):
+        if hi[lab, y] >= 0:
+            out[i, 0], out[i, 1] = lo[lab, y], y
+            out[k + i, 0], out[k + i, 1] = hi[lab, y], y
+            i += 1
+    return out
+
+
 def _boxes(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """Each label's box ((n, 4) int64, ``(y0, y1, x0, x1)`` half-open, zeros for absent
     labels) from its first and last column per row (:func:`_scan`)."""
@@ -529,33 +550,35 @@ def _pair_planes(
     """For each pair ``(first[k], second[k])``: whether each has :data:`MIN_PLANE_PX` pixels
     with depth and its own plane lies within :data:`MAX_TILT_DEG` of the pair's plane, and the
     least-squares planes ``(cx, cy, c0)`` of z = cx x + cy y + c0 through both and through
-    each, from the :func:`_scan` sums ``normal``. Degenerate (collinear) pixel sets fail."""
+    each, from the :func:`_scan` sums ``normal``. Degenerate (collinear) pixel sets fail.
+
+    Each label's own plane is solved once, with the pairs' planes in the same batch (every
+    system of the batch is solved on its own: the planes are those of one solve per pair)."""
+    m = first.size
+    labs, where = np.unique(np.concatenate([first, second]), return_inverse=True)
     sa, sb = normal[first], normal[second]
-    own_a, ok_a = _solve_planes(sa)
-    own_b, ok_b = _solve_planes(sb)
-    joint, ok = _solve_planes(sa + sb)
-    ok &= ok_a & ok_b & (np.minimum(sa[:, 0], sb[:, 0]) >= MIN_PLANE_PX)
+    planes, regular = _solve_planes(np.concatenate([normal[labs], sa + sb]))
+    at_a, at_b = where[:m], where[m:]
+    own_a, own_b, joint = planes[at_a], planes[at_b], planes[labs.size :]
+    ok = regular[labs.size :] & regular[at_a] & regular[at_b]
+    ok &= np.minimum(sa[:, 0], sb[:, 0]) >= MIN_PLANE_PX
     npx = sa[:, 0] + sb[:, 0]
     # a pair without depth fails above; its stand-in depth only keeps the division finite
     z_mm = np.where(npx > 0, sa[:, 3] + sb[:, 3], 1.0) / np.maximum(npx, 1.0)
-    up = _normal(joint, focal_px, z_mm)
+    # the three normals of each pair in one batch: row by row the same arithmetic
+    unit = _normal(np.concatenate([joint, own_a, own_b]), focal_px, np.tile(z_mm, 3))
+    up = unit[:m]
     cos_min = np.cos(np.radians(MAX_TILT_DEG))
-    for own in (own_a, own_b):
-        ok &= np.einsum("ij,ij->i", _normal(own, focal_px, z_mm), up) >= cos_min
+    for own in (unit[m : 2 * m], unit[2 * m :]):
+        ok &= np.einsum("ij,ij->i", own, up) >= cos_min
     return ok, joint, own_a, own_b
 
 
 def _solve_planes(s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Least-squares planes from rows of :func:`_scan` sums ((m, 9)): ``(m, 3)`` planes and
     whether each system was regular."""
-    lhs = np.stack(
-        [
-            np.stack([s[:, 4], s[:, 5], s[:, 1]], 1),
-            np.stack([s[:, 5], s[:, 6], s[:, 2]], 1),
-            np.stack([s[:, 1], s[:, 2], s[:, 0]], 1),
-        ],
-        1,
-    )
+    # rows (xx, xy, x), (xy, yy, y), (x, y, count)
+    lhs = s[:, [4, 5, 1, 5, 6, 2, 1, 2, 0]].reshape(-1, 3, 3)
     regular = np.linalg.det(lhs) != 0
     lhs[~regular] = np.eye(3)
     return np.linalg.solve(lhs, s[:, [7, 8, 3], None])[..., 0], regular
