@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sparse
 
-from wastseg import occlusion
+from wastseg import occlusion, walls
 from wastseg.background._boundary import _rim_points, _rim_votes, _sobel_at
 from wastseg.background._depthless import _holes as _depthless_holes
 from wastseg.background._foreground import (
@@ -388,3 +388,31 @@ def test_row_ends_are_the_scans_firsts_then_lasts_per_row(seed) -> None:
         got = occlusion._row_ends(lo, hi, lab)
         assert got.dtype == np.int32 and got.flags.c_contiguous
         np.testing.assert_array_equal(got, want)
+
+
+@pytest.mark.parametrize("shape", [(1, 1), (3, 2), (17, 23), (40, 9)])
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_side_and_band_match_the_dilation_and_back_projection(shape, dtype) -> None:
+    """merge_walls' side and band pixels (a 5x5 dilation by cv2, inside the crop) and their
+    camera x, y: the numpy/cv2 expressions' answers, bit for bit."""
+    rng = np.random.default_rng(shape[0] * 100 + shape[1])
+    for _ in range(5):
+        lab = rng.integers(0, 4, shape).astype(np.int32)
+        z = rng.uniform(900.0, 1300.0, shape).astype(dtype)
+        z[rng.random(shape) < 0.2] = 0.0
+        z[rng.random(shape) < 0.1] = np.nan
+        fx, fy, cx, cy = 575.3, 574.1, rng.uniform(-50, 50), rng.uniform(-50, 50)
+        own = lab == 1
+        k = np.ones((2 * walls.BAND_PX + 1,) * 2, np.uint8)
+        band = (cv2.dilate(own.view(np.uint8), k) > 0) & (lab == 2) & (z > 0)
+        own &= z > 0
+
+        want = [own, band]
+        for mask in (own, band):
+            py, px = np.nonzero(mask)
+            d = z[py, px].astype(np.float64)
+            want.append(np.column_stack([(px - cx) * d / fx, (py - cy) * d / fy]))
+        got = walls._side_and_band(lab, z, 1, 2, walls.BAND_PX, fx, fy, cx, cy)
+        for g, w in zip(got, want, strict=True):
+            assert g.dtype == w.dtype and g.shape == w.shape
+            np.testing.assert_array_equal(g, w)

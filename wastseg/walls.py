@@ -49,7 +49,6 @@ from __future__ import annotations
 
 from typing import Final
 
-import cv2
 import numpy as np
 from numba import njit
 
@@ -129,20 +128,16 @@ def merge_walls(
     keep = (most >= MIN_CONTACT_PX) & (area[tops] >= area[sides])
     fx, fy, cx, cy = (float(v) for v in camera)
     joins = Joins(n)
-    k = np.ones((2 * BAND_PX + 1, 2 * BAND_PX + 1), np.uint8)
     h, w = out.shape
     for s, t in zip(sides[keep].tolist(), tops[keep].tolist(), strict=True):
         y0, y1, x0, x1 = boxes[s].tolist()
         y0, y1 = max(y0 - BAND_PX, 0), min(y1 + BAND_PX, h)
         x0, x1 = max(x0 - BAND_PX, 0), min(x1 + BAND_PX, w)
-        lab, zz = out[y0:y1, x0:x1], z[y0:y1, x0:x1]
-        own = lab == s
-        band = (cv2.dilate(own.view(np.uint8), k) > 0) & (lab == t) & (zz > 0)
-        own &= zz > 0
-        if np.count_nonzero(own) < MIN_POINTS or np.count_nonzero(band) < MIN_POINTS:
+        own, band, points, edge = _side_and_band(
+            out[y0:y1, x0:x1], z[y0:y1, x0:x1], s, t, BAND_PX, fx, fy, cx - x0, cy - y0
+        )
+        if len(points) < MIN_POINTS or len(edge) < MIN_POINTS:
             continue
-        points = _ground(own, zz, fx, fy, cx - x0, cy - y0)
-        edge = _ground(band, zz, fx, fy, cx - x0, cy - y0)
         if _far_count(points, edge, p.wall_max_offset_mm) > (1.0 - SHARE) * len(points):
             if lean <= 0 or not _leans(own, band, height_mm[y0:y1, x0:x1], points, edge, p):
                 continue
@@ -210,11 +205,53 @@ def _nearest(points, edge):
     return out
 
 
-def _ground(mask: np.ndarray, z: np.ndarray, fx: float, fy: float, cx: float, cy: float):
-    """(m, 2) camera x, y (mm) of the mask's pixels."""
-    py, px = np.nonzero(mask)
-    d = z[py, px].astype(np.float64)
-    return np.column_stack([(px - cx) * d / fx, (py - cy) * d / fy])
+@njit(cache=True, nogil=True)
+def _side_and_band(lab, z, s, t, r, fx, fy, cx, cy):
+    """The side's pixels with depth (``lab == s``), the band's (``lab == t`` with depth and a
+    pixel of ``s`` within ``r`` px, Chebyshev, inside the crop) as masks, and both as (m, 2)
+    camera x, y (mm) in raster order: ``(px - cx) * z / fx``, ``(py - cy) * z / fy``."""
+    h, w = lab.shape
+    own = np.zeros((h, w), np.bool_)
+    band = np.zeros((h, w), np.bool_)
+    n_own = 0
+    n_band = 0
+    for y in range(h):
+        for x in range(w):
+            if not z[y, x] > 0:  # NaN compares false
+                continue
+            v = lab[y, x]
+            if v == s:
+                own[y, x] = True
+                n_own += 1
+            elif v == t:
+                near = False
+                for yy in range(max(y - r, 0), min(y + r + 1, h)):
+                    for xx in range(max(x - r, 0), min(x + r + 1, w)):
+                        if lab[yy, xx] == s:
+                            near = True
+                            break
+                    if near:
+                        break
+                if near:
+                    band[y, x] = True
+                    n_band += 1
+    points = np.empty((n_own, 2), np.float64)
+    edge = np.empty((n_band, 2), np.float64)
+    i = 0
+    j = 0
+    for y in range(h):
+        for x in range(w):
+            if own[y, x] or band[y, x]:
+                d = np.float64(z[y, x])
+                gx = (x - cx) * d / fx
+                gy = (y - cy) * d / fy
+                if own[y, x]:
+                    points[i, 0], points[i, 1] = gx, gy
+                    i += 1
+                else:
+                    edge[j, 0], edge[j, 1] = gx, gy
+                    j += 1
+    return own, band, points, edge
 
 
 @njit(cache=True, nogil=True)
