@@ -416,3 +416,59 @@ def test_side_and_band_match_the_dilation_and_back_projection(shape, dtype) -> N
         for g, w in zip(got, want, strict=True):
             assert g.dtype == w.dtype and g.shape == w.shape
             np.testing.assert_array_equal(g, w)
+
+
+def _scan_per_pixel(labels, depth, n, inset):
+    """join_hidden's scan as it was: every pixel's terms added straight into the arrays."""
+    h, w = labels.shape
+    contact = np.zeros((n, n), np.int32)
+    lo, hi = np.full((n, h), -1, np.int32), np.full((n, h), -1, np.int32)
+    normal, inner = np.zeros((n, 9)), np.zeros((n, 9))
+    count = np.zeros(n, np.int64)
+    for y in range(h):
+        for x in range(w):
+            a = labels[y, x]
+            if a == 0:
+                continue
+            count[a] += 1
+            if hi[a, y] < 0:
+                lo[a, y] = x
+            hi[a, y] = x
+            for yy, xx in [(y, x + 1)] + [(y + 1, c) for c in range(x - 1, x + 2)]:
+                if 0 <= xx < w and yy < h and labels[yy, xx] not in (0, a):
+                    contact[a, labels[yy, xx]] += 1
+                    contact[labels[yy, xx], a] += 1
+            d = np.float64(depth[y, x])
+            if not d > 0:
+                continue
+            terms = (1.0, x, y, d, x * x, x * y, y * y, x * d, y * d)
+            inside = inset <= y < h - inset and inset <= x < w - inset
+            same = inside and all(
+                labels[y + dy, x + dx] == a
+                for dy, dx in ((-inset, 0), (inset, 0), (0, -inset), (0, inset))
+            )
+            for sums in (normal, inner) if same else (normal,):
+                for k in range(9):
+                    sums[a, k] += terms[k]
+    return contact, lo, hi, normal, inner, count
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_scan_sums_runs_in_locals_to_the_per_pixel_sums_bit_for_bit(seed) -> None:
+    rng = np.random.default_rng(seed)
+    low = 1 if seed % 2 == 0 else 20
+    shape = (int(rng.integers(low, 40)), int(rng.integers(low, 50)))
+    labels = rng.integers(0, 5, shape).astype(np.int32)
+    if seed % 2:  # long runs: blocks of one label
+        labels = np.repeat(np.repeat(labels[::8, ::9], 8, 0), 9, 1)[: shape[0], : shape[1]]
+        labels = np.ascontiguousarray(labels)
+    depth = rng.uniform(900.0, 1300.0, labels.shape).astype(np.float32 if seed < 3 else float)
+    depth[rng.random(labels.shape) < 0.2] = 0.0
+    depth[rng.random(labels.shape) < 0.1] = np.nan
+    n = int(labels.max()) + 1
+    got = occlusion._scan(labels, depth, n, occlusion.PLANE_INSET_PX)
+    want = _scan_per_pixel(labels, depth, n, occlusion.PLANE_INSET_PX)
+    assert want[4].any() or seed % 2 == 0  # the blocks have inner pixels
+    for g, w in zip(got, want, strict=True):
+        assert g.dtype == w.dtype
+        np.testing.assert_array_equal(g, w)

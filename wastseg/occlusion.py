@@ -451,7 +451,10 @@ def _scan(labels, depth, n, inset):
     has none), the normal equations of a plane z = cx x + cy y + c0 over its pixels with
     depth ((n, 9) float64: count, sums of x, y, z, xx, xy, yy, xz, yz), the same over its
     inner pixels with depth (the four pixels ``inset`` px away along the row and the column
-    carry its label) and each label's pixel count ((n,) int64)."""
+    carry its label) and each label's pixel count ((n,) int64).
+
+    The sums of a run of one label along a row are kept in locals from the run's first pixel
+    to its last: the same additions in the same (raster) order as adding into the arrays."""
     h, w = labels.shape
     contact = np.zeros((n, n), np.int32)
     lo = np.full((n, h), -1, np.int32)
@@ -460,51 +463,64 @@ def _scan(labels, depth, n, inset):
     inner = np.zeros((n, 9), np.float64)
     count = np.zeros(n, np.int64)
     for y in range(h):
-        for x in range(w):
+        x = 0
+        while x < w:
             a = labels[y, x]
             if a == 0:
+                x += 1
                 continue
-            count[a] += 1
+            start = x
             if hi[a, y] < 0:
                 lo[a, y] = x
-            hi[a, y] = x
-            # the 8-neighbourhood, each pair once: right, and the three below
-            if x + 1 < w:
-                b = labels[y, x + 1]
-                if b != 0 and b != a:
-                    contact[a, b] += 1
-                    contact[b, a] += 1
-            if y + 1 < h:
-                for xx in range(max(x - 1, 0), min(x + 2, w)):
-                    b = labels[y + 1, xx]
+            s0, s1, s2, s3, s4, s5, s6, s7, s8 = normal[a]
+            t0, t1, t2, t3, t4, t5, t6, t7, t8 = inner[a]
+            while x < w and labels[y, x] == a:
+                # the 8-neighbourhood, each pair once: right, and the three below
+                if x + 1 < w:
+                    b = labels[y, x + 1]
                     if b != 0 and b != a:
                         contact[a, b] += 1
                         contact[b, a] += 1
-            d = np.float64(depth[y, x])
-            if not d > 0:  # NaN compares false
-                continue
-            _add_plane_terms(normal, a, x, y, d)
-            if (
-                inset <= y < h - inset and inset <= x < w - inset
-                and labels[y - inset, x] == a and labels[y + inset, x] == a
-                and labels[y, x - inset] == a and labels[y, x + inset] == a
-            ):  # fmt: skip
-                _add_plane_terms(inner, a, x, y, d)
+                if y + 1 < h:
+                    for xx in range(max(x - 1, 0), min(x + 2, w)):
+                        b = labels[y + 1, xx]
+                        if b != 0 and b != a:
+                            contact[a, b] += 1
+                            contact[b, a] += 1
+                d = np.float64(depth[y, x])
+                if d > 0:  # NaN compares false
+                    s0 += 1.0
+                    s1 += x
+                    s2 += y
+                    s3 += d
+                    s4 += x * x
+                    s5 += x * y
+                    s6 += y * y
+                    s7 += x * d
+                    s8 += y * d
+                    if (
+                        inset <= y < h - inset and inset <= x < w - inset
+                        and labels[y - inset, x] == a and labels[y + inset, x] == a
+                        and labels[y, x - inset] == a and labels[y, x + inset] == a
+                    ):  # fmt: skip
+                        t0 += 1.0
+                        t1 += x
+                        t2 += y
+                        t3 += d
+                        t4 += x * x
+                        t5 += x * y
+                        t6 += y * y
+                        t7 += x * d
+                        t8 += y * d
+                x += 1
+            hi[a, y] = x - 1
+            count[a] += x - start
+            u, v = normal[a], inner[a]
+            u[0], u[1], u[2], u[3], u[4] = s0, s1, s2, s3, s4
+            u[5], u[6], u[7], u[8] = s5, s6, s7, s8
+            v[0], v[1], v[2], v[3], v[4] = t0, t1, t2, t3, t4
+            v[5], v[6], v[7], v[8] = t5, t6, t7, t8
     return contact, lo, hi, normal, inner, count
-
-
-@njit(cache=True, nogil=True, inline="always")
-def _add_plane_terms(sums, a, x, y, d):
-    """Add pixel (x, y) with depth d to row ``a`` of the plane normal-equation sums."""
-    sums[a, 0] += 1.0
-    sums[a, 1] += x
-    sums[a, 2] += y
-    sums[a, 3] += d
-    sums[a, 4] += x * x
-    sums[a, 5] += x * y
-    sums[a, 6] += y * y
-    sums[a, 7] += x * d
-    sums[a, 8] += y * d
 
 
 @njit(cache=True, nogil=True)
