@@ -17,6 +17,7 @@ from wastseg.background._foreground import (
     _rehysteresis,
     _zones,
 )
+from wastseg.labels import label_stats
 from wastseg.superpixels import LAB8_TO_LAB, _feature_crop, _seeds, _symmetric_csr, _unique_codes
 
 
@@ -472,3 +473,28 @@ def test_scan_sums_runs_in_locals_to_the_per_pixel_sums_bit_for_bit(seed) -> Non
     for g, w in zip(got, want, strict=True):
         assert g.dtype == w.dtype
         np.testing.assert_array_equal(g, w)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_parts_batched_eigh_equals_one_eigh_per_segment(seed) -> None:
+    """join_occluded's axes and widths from one batched eigh: each segment's own answer."""
+    rng = np.random.default_rng(seed)
+    labels = np.zeros((80, 90), np.int32)
+    for j in range(1, 12):
+        y, x = rng.integers(0, 70), rng.integers(0, 80)
+        labels[y : y + rng.integers(1, 12), x : x + rng.integers(1, 12)] = j
+    labels[5, 5:40] = 12  # a line: one zero eigenvalue
+    boxes, m = label_stats(labels)
+    parts = occlusion._parts(labels, np.zeros(labels.shape), 1)
+    assert [q.label for q in parts] == [j for j in range(1, len(m)) if m[j, 0] >= 1]
+    for q in parts:
+        n, sx, sy, sxx, sxy, syy = m[q.label]
+        cx, cy = sx / n, sy / n
+        cov = np.array(
+            [[sxx / n - cx * cx, sxy / n - cx * cy], [sxy / n - cx * cy, syy / n - cy * cy]]
+        )
+        w, v = np.linalg.eigh(cov)
+        assert q.n == int(n) and q.width == float(np.sqrt(12.0 * max(w[0], 0.0)))
+        np.testing.assert_array_equal(q.centre, [cx, cy])
+        np.testing.assert_array_equal(q.axis, v[:, 1])
+        np.testing.assert_array_equal(q.box, boxes[q.label])

@@ -139,9 +139,10 @@ def join_occluded(labels: np.ndarray, depth_mm: np.ndarray, p: RefineParams) -> 
         return pixels[part.label]
 
     best: dict[int, tuple[float, int]] = {}
+    cos_min = np.cos(np.radians(p.join_max_angle_deg))
     for i, a in enumerate(parts):
         for b in parts[i + 1 :]:
-            if not _aligned(a, b, p):
+            if not _aligned(a, b, cos_min):
                 continue
             gap = _gap(a, b, pix(a), pix(b), out, depth_mm, p)
             if gap is None:
@@ -164,17 +165,20 @@ def _parts(labels: np.ndarray, depth_mm: np.ndarray, min_px: int) -> list[_Part]
     boxes, m = label_stats(labels)
     big = np.flatnonzero(m[:, 0] >= min_px)
     big = big[big > 0]
+    # the covariances of all of them, eigen-decomposed in one batch (each matrix on its own)
+    n, sx, sy, sxx, sxy, syy = m[big].T
+    cx, cy = sx / n, sy / n
+    cov = np.empty((big.size, 2, 2))
+    cov[:, 0, 0] = sxx / n - cx * cx
+    cov[:, 0, 1] = cov[:, 1, 0] = sxy / n - cx * cy
+    cov[:, 1, 1] = syy / n - cy * cy
+    w, v = np.linalg.eigh(cov)
     out = []
-    for lab in big:
-        n, sx, sy, sxx, sxy, syy = m[lab]
-        cx, cy = sx / n, sy / n
-        cov = np.array(
-            [[sxx / n - cx * cx, sxy / n - cx * cy], [sxy / n - cx * cy, syy / n - cy * cy]]
-        )
-        w, v = np.linalg.eigh(cov)
+    for i, lab in enumerate(big.tolist()):
         # a uniform band of width b has variance b^2 / 12 across
-        width = float(np.sqrt(12.0 * max(w[0], 0.0)))
-        out.append(_Part(int(lab), int(n), np.array([cx, cy]), v[:, 1], width, boxes[lab]))
+        width = float(np.sqrt(12.0 * max(w[i, 0], 0.0)))
+        centre = np.array([cx[i], cy[i]])
+        out.append(_Part(lab, int(n[i]), centre, v[i, :, 1], width, boxes[lab]))
     return out
 
 
@@ -195,10 +199,11 @@ def _line_fit(t: np.ndarray, z: np.ndarray) -> np.ndarray | None:
     return np.polyfit(t[ok], z[ok], 1)
 
 
-def _aligned(a: _Part, b: _Part, p: RefineParams) -> bool:
-    """Axes parallel, centroids on each other's axis line, widths alike (moments only)."""
+def _aligned(a: _Part, b: _Part, cos_min: float) -> bool:
+    """Axes parallel (the cosine of their angle at least ``cos_min``), centroids on each
+    other's axis line, widths alike (moments only)."""
     cos = abs(float(a.axis @ b.axis))
-    if cos < np.cos(np.radians(p.join_max_angle_deg)):
+    if cos < cos_min:
         return False
     wide = max(a.width, b.width)
     if wide <= 0 or min(a.width, b.width) < WIDTH_RATIO * wide:
