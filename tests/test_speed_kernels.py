@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sparse
 
-from wastseg import occlusion, walls
+from wastseg import occlusion, surfaces, walls
 from wastseg.background._boundary import _rim_points, _rim_votes, _sobel_at
 from wastseg.background._depthless import _holes as _depthless_holes
 from wastseg.background._foreground import (
@@ -498,3 +498,44 @@ def test_parts_batched_eigh_equals_one_eigh_per_segment(seed) -> None:
         np.testing.assert_array_equal(q.centre, [cx, cy])
         np.testing.assert_array_equal(q.axis, v[:, 1])
         np.testing.assert_array_equal(q.box, boxes[q.label])
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_boundary_pairs_in_one_pass_are_the_horizontal_then_the_vertical_ones(seed) -> None:
+    """merge_surfaces' pairs, filled in one raster pass: numpy's horizontal pairs in raster
+    order, then the vertical ones, with their codes, edge and junction flags and depths."""
+    rng = np.random.default_rng(seed)
+    shape = (int(rng.integers(1, 30)), int(rng.integers(1, 30)))
+    labels = rng.integers(0, 6, shape).astype(np.int32)
+    if seed % 2:
+        labels = np.ascontiguousarray(np.repeat(np.repeat(labels, 3, 0), 4, 1)[:30, :30])
+    edges = rng.random(labels.shape) < 0.05
+    z = rng.uniform(900.0, 1300.0, labels.shape).astype(np.float32)
+    got = surfaces._boundary_pairs(labels, edges, z)
+    n = int(labels.max()) + 1
+    h, w = labels.shape
+    near_edge = cv2.dilate(edges.view(np.uint8), np.ones((3, 3), np.uint8)) > 0
+    want = [[] for _ in range(7)]
+    for dy, dx in ((0, 1), (1, 0)):
+        a, b = labels[: h - dy, : w - dx], labels[dy:, dx:]
+        ys, xs = np.nonzero((a != 0) & (b != 0) & (a != b))
+        for y, x in zip(ys.tolist(), xs.tolist(), strict=True):
+            u, v = labels[y, x], labels[y + dy, x + dx]
+            r = surfaces.JUNCTION_PX
+            window = labels[max(y - r, 0) : y + r + 1, max(x - r, 0) : x + r + 1]
+            row = (
+                min(u, v) * n + max(u, v),
+                near_edge[y, x] or near_edge[y + dy, x + dx],
+                bool(((window != u) & (window != v)).any()),
+                z[y, x],
+                z[y + dy, x + dx],
+                y,
+                x,
+            )
+            for column, value in zip(want, row, strict=True):
+                column.append(value)
+    if not want[0]:
+        assert got is None
+        return
+    for g, column in zip(got, want, strict=True):
+        np.testing.assert_array_equal(g, np.array(column, g.dtype))

@@ -144,7 +144,8 @@ def _boundary_pairs(
     junction pair (a label other than the two within JUNCTION_PX of its first pixel), both
     depths and the first pixel's y, x (horizontal pairs first, then vertical, each in raster
     order)."""
-    m = _count_pairs(labels)
+    m_h, m_v = _count_pairs(labels)
+    m = m_h + m_v
     if m == 0:
         return None
     code = np.empty(m, np.int64)
@@ -152,24 +153,28 @@ def _boundary_pairs(
     junction = np.empty(m, np.bool_)
     za, zb = np.empty(m, z.dtype), np.empty(m, z.dtype)
     ys, xs = np.empty(m, np.int64), np.empty(m, np.int64)
-    _fill_pairs(labels, edges, z, code, on_edge, junction, za, zb, ys, xs, JUNCTION_PX)
+    n = np.int64(labels.max()) + 1
+    _fill_pairs(labels, edges, z, n, m_h, code, on_edge, junction, za, zb, ys, xs, JUNCTION_PX)
     return code, on_edge, junction, za, zb, ys, xs
 
 
 @njit(cache=True, nogil=True)
 def _count_pairs(labels):
+    """How many horizontal and how many vertical pairs of 4-adjacent pixels of two different
+    segments there are."""
     h, w = labels.shape
-    m = 0
+    m_h = 0
+    m_v = 0
     for y in range(h):
         for x in range(w):
             a = labels[y, x]
             if a == 0:
                 continue
             if x + 1 < w and labels[y, x + 1] != a and labels[y, x + 1] != 0:
-                m += 1
+                m_h += 1
             if y + 1 < h and labels[y + 1, x] != a and labels[y + 1, x] != 0:
-                m += 1
-    return m
+                m_v += 1
+    return m_h, m_v
 
 
 @njit(cache=True, nogil=True)
@@ -196,17 +201,24 @@ def _third_near(labels, y, x, a, b, r):
 
 
 @njit(cache=True, nogil=True)
-def _fill_pairs(labels, edges, z, code, on_edge, junction, za, zb, ys, xs, r):
+def _fill_pairs(labels, edges, z, n, m_h, code, on_edge, junction, za, zb, ys, xs, r):
+    """Fill the pairs in one raster pass: the horizontal ones from index 0, the vertical ones
+    from ``m_h`` (how many horizontal pairs there are), each kind in raster order."""
     h, w = labels.shape
-    n = np.int64(labels.max()) + 1
-    k = 0
-    for dy, dx in ((0, 1), (1, 0)):
-        for y in range(h - dy):
-            for x in range(w - dx):
-                a = labels[y, x]
-                b = labels[y + dy, x + dx]
-                if a == 0 or b == 0 or a == b:
+    nxt = np.array([0, m_h])  # the next entry of each kind
+    for y in range(h):
+        for x in range(w):
+            a = labels[y, x]
+            if a == 0:
+                continue
+            for dy, dx in ((0, 1), (1, 0)):
+                if y + dy >= h or x + dx >= w:
                     continue
+                b = labels[y + dy, x + dx]
+                if b == 0 or b == a:
+                    continue
+                k = nxt[dy]
+                nxt[dy] += 1
                 code[k] = min(a, b) * n + max(a, b)
                 on_edge[k] = _near_edge(edges, y, x) or _near_edge(edges, y + dy, x + dx)
                 junction[k] = _third_near(labels, y, x, a, b, r)
@@ -214,7 +226,6 @@ def _fill_pairs(labels, edges, z, code, on_edge, junction, za, zb, ys, xs, r):
                 zb[k] = z[y + dy, x + dx]
                 ys[k] = y
                 xs[k] = x
-                k += 1
 
 
 def _crease_deg(
