@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sparse
 
-from wastseg import occlusion, surfaces, walls
+from wastseg import necks, occlusion, surfaces, walls
 from wastseg.background._boundary import _rim_points, _rim_votes, _sobel_at
 from wastseg.background._depthless import _holes as _depthless_holes
 from wastseg.background._foreground import (
@@ -539,3 +539,23 @@ def test_boundary_pairs_in_one_pass_are_the_horizontal_then_the_vertical_ones(se
         return
     for g, column in zip(got, want, strict=True):
         np.testing.assert_array_equal(g, np.array(column, g.dtype))
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_neck_support_on_the_lines_box_is_the_full_masks_mean(seed) -> None:
+    """split_necks' support share, drawn on the box of the line's ends: the full mask's
+    ``sup[line].mean()``, bit for bit, and None where the line misses the segment."""
+    rng = np.random.default_rng(seed)
+    h, w = int(rng.integers(1, 60)), int(rng.integers(1, 60))
+    inside = rng.random((h, w)) < 0.7
+    if seed == 3:
+        inside[:] = False
+    sup = rng.random((h, w)) < 0.5
+    mask = inside.view(np.uint8)
+    for _ in range(300):
+        pa = (int(rng.integers(0, w)), int(rng.integers(0, h)))
+        pb = (int(rng.integers(0, w)), int(rng.integers(0, h)))
+        line = cv2.line(np.zeros_like(mask), pa, pb, 1, 1).view(bool) & inside
+        want = sup[line].mean() if line.any() else None
+        got = necks._support(inside, sup, pa, pb)
+        assert got == want and (got is None or isinstance(got, float))

@@ -111,8 +111,9 @@ def _best_cut(
     """Pixel coordinates (ys, xs) of the piece the best neck cut takes off ``lab``, or None."""
     y0, x0 = max(box[0].start - 1, 0), max(box[1].start - 1, 0)
     y1, x1 = box[0].stop + 1, box[1].stop + 1
-    mask = (out[y0:y1, x0:x1] == lab).astype(np.uint8)
-    area = int(mask.sum())
+    inside = out[y0:y1, x0:x1] == lab
+    mask = inside.view(np.uint8)  # 0/1: no copy
+    area = int(np.count_nonzero(inside))
     if area < 2 * p.neck_min_piece_px:
         return None
     contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
@@ -127,6 +128,8 @@ def _best_cut(
         return None
     d = defects.reshape(-1, 4)
     far = c[d[d[:, 3] >= p.neck_min_depth_px * 256, 2], 0]
+    if len(far) < 2:
+        return None  # no pair to cut between
     sup = support[y0:y1, x0:x1]
     best, best_ratio = None, np.inf
     # a cut can only be taken if length <= ratio * sqrt(piece) for a piece no larger than this
@@ -137,8 +140,8 @@ def _best_cut(
             length = float(np.hypot(pa[0] - pb[0], pa[1] - pb[1]))
             if length < 2 or length > min(p.neck_max_ratio, best_ratio) * root_max:
                 continue  # too long for any piece it could cut off (before drawing anything)
-            line = cv2.line(np.zeros_like(mask), pa, pb, 1, 1).view(bool) & mask.view(bool)
-            if not line.any() or sup[line].mean() < p.neck_min_support:
+            share = _support(inside, sup, pa, pb)
+            if share is None or share < p.neck_min_support:
                 continue
             cut = cv2.line(mask.copy(), pa, pb, 0, CUT_PX)
             n, pieces, stats, _ = cv2.connectedComponentsWithStats(cut, connectivity=4)
@@ -158,3 +161,18 @@ def _best_cut(
         return None
     ys, xs = np.nonzero(best)
     return ys + y0, xs + x0
+
+
+def _support(
+    inside: np.ndarray, sup: np.ndarray, pa: tuple[int, int], pb: tuple[int, int]
+) -> float | None:
+    """Share of the pixels of the 1 px line from ``pa`` to ``pb`` (x, y) inside the segment
+    that are supported; None if none is inside. The line is drawn on the box of its two ends
+    only (its pixels do not depend on where the box lies)."""
+    x0, x1 = min(pa[0], pb[0]), max(pa[0], pb[0]) + 1
+    y0, y1 = min(pa[1], pb[1]), max(pa[1], pb[1]) + 1
+    line = np.zeros((y1 - y0, x1 - x0), np.uint8)
+    cv2.line(line, (pa[0] - x0, pa[1] - y0), (pb[0] - x0, pb[1] - y0), 1, 1)
+    on = line.view(bool) & inside[y0:y1, x0:x1]
+    n = np.count_nonzero(on)
+    return np.count_nonzero(on & sup[y0:y1, x0:x1]) / n if n else None
