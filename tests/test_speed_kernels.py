@@ -559,3 +559,40 @@ def test_neck_support_on_the_lines_box_is_the_full_masks_mean(seed) -> None:
         want = sup[line].mean() if line.any() else None
         got = necks._support(inside, sup, pa, pb)
         assert got == want and (got is None or isinstance(got, float))
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_hidden_boxes_loop_equals_the_numpy_reductions(seed) -> None:
+    rng = np.random.default_rng(seed)
+    labels = rng.integers(0, 9, (int(rng.integers(1, 30)), 23)).astype(np.int32)
+    labels[rng.random(labels.shape) < 0.7] = 0
+    labels[labels == 4] = 0  # an absent label
+    _, lo, hi, *_ = occlusion._scan(labels, np.zeros(labels.shape), 10, 3)
+    rows = hi >= 0
+    h = rows.shape[1]
+    want = np.stack(
+        [
+            rows.argmax(axis=1),
+            h - rows[:, ::-1].argmax(axis=1),
+            np.where(rows, lo, np.iinfo(np.int32).max).min(axis=1),
+            hi.max(axis=1) + 1,
+        ],
+        axis=1,
+    ).astype(np.int64)
+    want[~rows.any(axis=1)] = 0
+    got = occlusion._boxes(lo, hi)
+    assert got.dtype == want.dtype
+    np.testing.assert_array_equal(got, want)
+
+
+@pytest.mark.parametrize("shape", [(1, 1), (4, 9), (33, 27)])
+def test_gap_pixels_are_nonzeros_answer(shape) -> None:
+    rng = np.random.default_rng(shape[0])
+    for _ in range(5):
+        shaved = (rng.random(shape) < 0.6).astype(np.uint8)
+        crop = rng.integers(0, 5, shape).astype(np.int32)
+        want = np.nonzero(shaved.view(bool) & (crop != 1) & (crop != 3))
+        got = tuple(occlusion._gap_pixels(shaved, crop, 1, 3).T)
+        for g, w in zip(got, want, strict=True):
+            assert g.dtype == w.dtype and g.strides == w.strides
+            np.testing.assert_array_equal(g, w)

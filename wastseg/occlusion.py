@@ -410,8 +410,7 @@ def join_hidden(
         cv2.fillConvexPoly(filled, hull - np.array([x0, y0], np.int32), 1)
         # outside the crop is outside the hull: the shave reaches the hull's sides on the box
         shaved = cv2.erode(filled, shave, borderType=cv2.BORDER_CONSTANT, borderValue=0)
-        gap = shaved.view(bool) & (crop != a) & (crop != b)
-        gy, gx = np.nonzero(gap)
+        gy, gx = _gap_pixels(shaved, crop, a, b).T
         n_gap = gy.size
         if n_gap == 0 or n_gap > max_gap:
             continue
@@ -529,6 +528,27 @@ def _scan(labels, depth, n, inset):
 
 
 @njit(cache=True, nogil=True)
+def _gap_pixels(shaved, crop, a, b):
+    """(m, 2) int64 y, x in raster order of the pixels set in ``shaved`` that carry neither
+    label ``a`` nor ``b`` in ``crop`` (its columns: ``np.nonzero``'s answer, and like it
+    strided views)."""
+    h, w = crop.shape
+    m = 0
+    for y in range(h):
+        for x in range(w):
+            if shaved[y, x] and crop[y, x] != a and crop[y, x] != b:
+                m += 1
+    out = np.empty((m, 2), np.int64)
+    k = 0
+    for y in range(h):
+        for x in range(w):
+            if shaved[y, x] and crop[y, x] != a and crop[y, x] != b:
+                out[k, 0], out[k, 1] = y, x
+                k += 1
+    return out
+
+
+@njit(cache=True, nogil=True)
 def _row_ends(lo, hi, lab):
     """The first and last pixel of each row of label ``lab`` ((2 k, 2) int32 x, y: the firsts
     of its k rows top down, then the lasts) from :func:`_scan`'s ``lo`` and ``hi``."""
@@ -547,21 +567,24 @@ def _row_ends(lo, hi, lab):
     return out
 
 
-def _boxes(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+@njit(cache=True, nogil=True)
+def _boxes(lo, hi):
     """Each label's box ((n, 4) int64, ``(y0, y1, x0, x1)`` half-open, zeros for absent
     labels) from its first and last column per row (:func:`_scan`)."""
-    rows = hi >= 0
-    h = rows.shape[1]
-    boxes = np.stack(
-        [
-            rows.argmax(axis=1),
-            h - rows[:, ::-1].argmax(axis=1),
-            np.where(rows, lo, np.iinfo(np.int32).max).min(axis=1),
-            hi.max(axis=1) + 1,
-        ],
-        axis=1,
-    ).astype(np.int64)
-    boxes[~rows.any(axis=1)] = 0
+    n, h = hi.shape
+    boxes = np.zeros((n, 4), np.int64)
+    for a in range(n):
+        y0 = -1
+        for y in range(h):
+            if hi[a, y] < 0:
+                continue
+            if y0 < 0:
+                y0 = y
+                x0, x1 = lo[a, y], hi[a, y]
+            boxes[a, 1] = y + 1
+            x0, x1 = min(x0, lo[a, y]), max(x1, hi[a, y])
+        if y0 >= 0:
+            boxes[a, 0], boxes[a, 2], boxes[a, 3] = y0, x0, x1 + 1
     return boxes
 
 
