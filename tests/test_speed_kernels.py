@@ -596,3 +596,25 @@ def test_gap_pixels_are_nonzeros_answer(shape) -> None:
         for g, w in zip(got, want, strict=True):
             assert g.dtype == w.dtype and g.strides == w.strides
             np.testing.assert_array_equal(g, w)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_surface_groups_are_uniques_bincounts_and_stable_argsorts(seed) -> None:
+    rng = np.random.default_rng(seed)
+    m = int(rng.integers(1, 400))
+    code = rng.integers(0, int(rng.integers(1, 60)), m) * 97 + 5
+    on_edge, junction = rng.random(m) < 0.3, rng.random(m) < rng.random()
+    groups, inverse, counts = np.unique(code, return_inverse=True, return_counts=True)
+    inner = ~junction
+    n_inner = np.bincount(inverse, inner, len(groups))
+    share = np.where(
+        n_inner >= surfaces.MIN_STEP_PAIRS,
+        np.bincount(inverse, on_edge & inner, len(groups)) / np.maximum(n_inner, 1),
+        np.bincount(inverse, on_edge, len(groups)) / counts,
+    )
+    order = np.argsort(inverse, kind="stable")
+    starts = np.concatenate([[0], np.cumsum(counts)])
+    got = surfaces._groups(code, on_edge, junction, surfaces.MIN_STEP_PAIRS)
+    for g, w in zip(got, (groups, counts, share, order, starts), strict=True):
+        assert g.dtype == w.dtype
+        np.testing.assert_array_equal(g, w)

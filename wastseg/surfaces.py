@@ -107,16 +107,7 @@ def merge_surfaces(
         return out
     code, on_edge, junction, za, zb, ys, xs = pairs
     n = int(out.max()) + 1
-    groups, inverse, counts = np.unique(code, return_inverse=True, return_counts=True)
-    inner = ~junction
-    n_inner = np.bincount(inverse, inner, len(groups))
-    share = np.where(
-        n_inner >= MIN_STEP_PAIRS,
-        np.bincount(inverse, on_edge & inner, len(groups)) / np.maximum(n_inner, 1),
-        np.bincount(inverse, on_edge, len(groups)) / counts,
-    )
-    order = np.argsort(inverse, kind="stable")
-    starts = np.concatenate([[0], np.cumsum(counts)])
+    groups, counts, share, order, starts = _groups(code, on_edge, junction, MIN_STEP_PAIRS)
     joins = Joins(n)
     for g in np.flatnonzero((counts >= MIN_BOUNDARY_PX) & (share <= p.merge_max_edge_share)):
         idx = order[starts[g] : starts[g + 1]]
@@ -175,6 +166,53 @@ def _count_pairs(labels):
             if y + 1 < h and labels[y + 1, x] != a and labels[y + 1, x] != 0:
                 m_v += 1
     return m_h, m_v
+
+
+@njit(cache=True, nogil=True)
+def _groups(code, on_edge, junction, min_step_pairs):
+    """The boundaries: the pairs' distinct codes (ascending), how many pairs each has, its edge
+    share (of the pairs that are not junction pairs when there are ``min_step_pairs`` of
+    them, else of all), the pairs' indices grouped by boundary (ascending within each) and
+    where each boundary's run of them starts ((k + 1,), the last entry: all pairs)."""
+    m = code.size
+    srt = np.sort(code)
+    k = 1
+    for i in range(1, m):
+        k += srt[i] != srt[i - 1]
+    groups = np.empty(k, np.int64)
+    groups[0] = srt[0]
+    j = 0
+    for i in range(1, m):
+        if srt[i] != srt[i - 1]:
+            j += 1
+            groups[j] = srt[i]
+    where = np.searchsorted(groups, code)
+    counts = np.zeros(k, np.int64)
+    n_edge = np.zeros(k, np.int64)
+    n_inner = np.zeros(k, np.int64)
+    n_edge_inner = np.zeros(k, np.int64)
+    for i in range(m):
+        g = where[i]
+        counts[g] += 1
+        n_edge[g] += on_edge[i]
+        if not junction[i]:
+            n_inner[g] += 1
+            n_edge_inner[g] += on_edge[i]
+    share = np.empty(k, np.float64)
+    for g in range(k):
+        if n_inner[g] >= min_step_pairs:
+            share[g] = np.float64(n_edge_inner[g]) / np.float64(max(n_inner[g], 1))
+        else:
+            share[g] = np.float64(n_edge[g]) / np.float64(counts[g])
+    starts = np.zeros(k + 1, np.int64)
+    for g in range(k):
+        starts[g + 1] = starts[g] + counts[g]
+    fill = starts[:-1].copy()
+    order = np.empty(m, np.int64)
+    for i in range(m):
+        order[fill[where[i]]] = i
+        fill[where[i]] += 1
+    return groups, counts, share, order, starts
 
 
 @njit(cache=True, nogil=True)
