@@ -618,3 +618,42 @@ def test_surface_groups_are_uniques_bincounts_and_stable_argsorts(seed) -> None:
     for g, w in zip(got, (groups, counts, share, order, starts), strict=True):
         assert g.dtype == w.dtype
         np.testing.assert_array_equal(g, w)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_near_pairs_and_may_meet_equal_the_numpy_expressions(seed) -> None:
+    """join_hidden's candidate pairs (boxes near) and its corner test of the own planes."""
+    rng = np.random.default_rng(seed)
+    n = 30
+    y0, x0 = rng.integers(0, 400, n), rng.integers(0, 600, n)
+    boxes = np.stack([y0, y0 + rng.integers(1, 80, n), x0, x0 + rng.integers(1, 80, n)], 1)
+    ids = np.flatnonzero(rng.random(n) < 0.7).astype(np.int64)
+    bx = boxes[ids]
+    apart = np.maximum.reduce(
+        [
+            bx[:, None, 0] - bx[None, :, 1],
+            bx[None, :, 0] - bx[:, None, 1],
+            bx[:, None, 2] - bx[None, :, 3],
+            bx[None, :, 2] - bx[:, None, 3],
+        ]
+    )
+    want = [ids[k] for k in np.nonzero(np.triu(apart <= occlusion.MAX_GAP_PX, 1))]
+    first, second = occlusion._near_pairs(boxes, ids, occlusion.MAX_GAP_PX)
+    for g, w in zip((first, second), want, strict=True):
+        assert g.dtype == w.dtype
+        np.testing.assert_array_equal(g, w)
+    diff = rng.normal(0, 1, (first.size, 3)) * [0.05, 0.05, 20.0]
+    diff[::7] = np.nan
+    diff[1::7, 0] = np.inf
+    y0s = np.minimum(boxes[first, 0], boxes[second, 0])
+    y1s = np.maximum(boxes[first, 1], boxes[second, 1]) - 1
+    x0s = np.minimum(boxes[first, 2], boxes[second, 2])
+    x1s = np.maximum(boxes[first, 3], boxes[second, 3]) - 1
+    with np.errstate(invalid="ignore"):
+        corners = np.stack(
+            [diff[:, 0] * x + diff[:, 1] * y + diff[:, 2] for x in (x0s, x1s) for y in (y0s, y1s)]
+        )
+        want = (corners.min(axis=0) <= 12.0) & (corners.max(axis=0) >= -12.0)
+    got = occlusion._may_meet(diff, boxes, first, second, 12.0)
+    assert want.any() and not want.all()
+    np.testing.assert_array_equal(got, want)

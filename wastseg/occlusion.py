@@ -362,33 +362,12 @@ def join_hidden(
 
     # the pairs worth a look: boxes at most MAX_GAP_PX apart (the contact test comes later, it
     # needs the hulls)
-    ids = np.asarray(big)
-    bx = boxes[ids]
-    apart = np.maximum.reduce(
-        [
-            bx[:, None, 0] - bx[None, :, 1],
-            bx[None, :, 0] - bx[:, None, 1],
-            bx[:, None, 2] - bx[None, :, 3],
-            bx[None, :, 2] - bx[:, None, 3],
-        ]
-    )
-    near = np.triu(apart <= MAX_GAP_PX, 1)
-    first, second = (ids[k] for k in np.nonzero(near))
+    first, second = _near_pairs(boxes, np.asarray(big, np.int64), MAX_GAP_PX)
     # the plane tests that need no pixels, for every such pair at once
     coplanar, joints, owns_a, owns_b = _pair_planes(normal, first, second, focal_px)
     # the own planes must meet at the gap's centroid, which lies in the pair's box: where
     # their difference has one sign beyond join_max_step_mm at all four corners, they cannot
-    y0s = np.minimum(boxes[first, 0], boxes[second, 0])
-    y1s = np.maximum(boxes[first, 1], boxes[second, 1]) - 1
-    x0s = np.minimum(boxes[first, 2], boxes[second, 2])
-    x1s = np.maximum(boxes[first, 3], boxes[second, 3]) - 1
-    diff = owns_a - owns_b
-    corners = np.stack(
-        [diff[:, 0] * cx + diff[:, 1] * cy + diff[:, 2] for cx in (x0s, x1s) for cy in (y0s, y1s)]
-    )
-    coplanar &= (corners.min(axis=0) <= p.join_max_step_mm) & (
-        corners.max(axis=0) >= -p.join_max_step_mm
-    )
+    coplanar &= _may_meet(owns_a - owns_b, boxes, first, second, p.join_max_step_mm)
     joins = Joins(n)
     for k in np.flatnonzero(coplanar):
         a, b = int(first[k]), int(second[k])
@@ -525,6 +504,52 @@ def _scan(labels, depth, n, inset):
             v[0], v[1], v[2], v[3], v[4] = t0, t1, t2, t3, t4
             v[5], v[6], v[7], v[8] = t5, t6, t7, t8
     return contact, lo, hi, normal, inner, count
+
+
+@njit(cache=True, nogil=True)
+def _near_pairs(boxes, ids, max_gap):
+    """The pairs ``(first[k], second[k])`` of labels ``ids`` (first earlier in ``ids``) whose
+    boxes lie at most ``max_gap`` px apart along the rows or the columns, row-major in
+    ``ids``' order."""
+    k = ids.size
+    near = np.zeros((k, k), np.bool_)
+    m = 0
+    for i in range(k):
+        a = boxes[ids[i]]
+        for j in range(i + 1, k):
+            b = boxes[ids[j]]
+            near[i, j] = max(a[0] - b[1], b[0] - a[1], a[2] - b[3], b[2] - a[3]) <= max_gap
+            m += near[i, j]
+    first = np.empty(m, np.int64)
+    second = np.empty(m, np.int64)
+    t = 0
+    for i in range(k):
+        for j in range(i + 1, k):
+            if near[i, j]:
+                first[t], second[t] = ids[i], ids[j]
+                t += 1
+    return first, second
+
+
+@njit(cache=True, nogil=True)
+def _may_meet(diff, boxes, first, second, step):
+    """Whether plane differences ``diff`` ((m, 3): z = cx x + cy y + c0) do not lie beyond
+    ``step`` with one sign at all four corner pixels of each pair's joint box (False where a
+    difference is NaN there)."""
+    out = np.empty(first.size, np.bool_)
+    for k in range(first.size):
+        a, b = boxes[first[k]], boxes[second[k]]
+        y0, y1 = min(a[0], b[0]), max(a[1], b[1]) - 1
+        x0, x1 = min(a[2], b[2]), max(a[3], b[3]) - 1
+        lo, hi = np.inf, -np.inf
+        nan = False
+        for x in (x0, x1):
+            for y in (y0, y1):
+                c = diff[k, 0] * x + diff[k, 1] * y + diff[k, 2]
+                lo, hi = min(lo, c), max(hi, c)
+                nan |= np.isnan(c)
+        out[k] = lo <= step and hi >= -step and not nan  # NaN fails, as numpy's min did
+    return out
 
 
 @njit(cache=True, nogil=True)
