@@ -657,3 +657,28 @@ def test_near_pairs_and_may_meet_equal_the_numpy_expressions(seed) -> None:
     got = occlusion._may_meet(diff, boxes, first, second, 12.0)
     assert want.any() and not want.all()
     np.testing.assert_array_equal(got, want)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_wall_contacts_from_the_sides_boxes_equal_the_full_image_count(seed) -> None:
+    rng = np.random.default_rng(seed)
+    labels = rng.integers(0, 7, (int(rng.integers(1, 40)), int(rng.integers(1, 40))))
+    labels = labels.astype(np.int32)
+    n = int(labels.max()) + 1
+    boxes, moments = label_stats(labels)
+    sides = np.flatnonzero((moments[:, 0] > 0) & (rng.random(n) < 0.6))
+    sides = sides[sides > 0]
+    row = np.full(n, -1)
+    row[sides] = np.arange(sides.size)
+    want = np.zeros((sides.size, n), np.int32)
+    for a, b in (
+        (labels[:, :-1], labels[:, 1:]),
+        (labels[:-1], labels[1:]),
+    ):
+        pair = (a != 0) & (b != 0) & (a != b)
+        for u, v in ((a[pair], b[pair]), (b[pair], a[pair])):
+            side = row[u] >= 0
+            np.add.at(want, (row[u][side], v[side]), 1)
+    got = walls._contact_counts(labels, sides, boxes, n)
+    assert got.dtype == want.dtype
+    np.testing.assert_array_equal(got, want)

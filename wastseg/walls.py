@@ -119,9 +119,7 @@ def merge_walls(
     if not small.any():
         return out
     sides = np.flatnonzero(small)
-    row = np.full(n, -1, np.int64)
-    row[sides] = np.arange(sides.size)
-    contacts = _contact_counts(out, row, sides.size)
+    contacts = _contact_counts(out, sides, boxes, n)
     # each side's top: the neighbour with the most contacts (argmax: the smaller label on a tie)
     tops = contacts.argmax(axis=1)
     most = contacts[np.arange(sides.size), tops]
@@ -302,24 +300,22 @@ def _far_count(points, edge, tol):
 
 
 @njit(cache=True, nogil=True)
-def _contact_counts(labels, row, k):
-    """(k, n) counts of 4-adjacent pixel pairs between each candidate side (``row[label]`` >=
-    0) and every other segment."""
+def _contact_counts(labels, sides, boxes, n):
+    """(k, n) counts of 4-adjacent pixel pairs between each candidate side ``sides[i]`` and
+    every other segment (labels < n), from the side's own pixels (``boxes``: half-open
+    ``(y0, y1, x0, x1)``): each pair is seen once, from its pixel on the side."""
     h, w = labels.shape
-    out = np.zeros((k, row.size), np.int32)
-    for y in range(h):
-        for x in range(w):
-            a = labels[y, x]
-            if a == 0:
-                continue
-            for dy, dx in ((0, 1), (1, 0)):
-                if y + dy >= h or x + dx >= w:
+    out = np.zeros((sides.size, n), np.int32)
+    for i in range(sides.size):
+        s = sides[i]
+        for y in range(boxes[s, 0], boxes[s, 1]):
+            for x in range(boxes[s, 2], boxes[s, 3]):
+                if labels[y, x] != s:
                     continue
-                b = labels[y + dy, x + dx]
-                if b == 0 or b == a:
-                    continue
-                if row[a] >= 0:
-                    out[row[a], b] += 1
-                if row[b] >= 0:
-                    out[row[b], a] += 1
+                for dy, dx in ((0, 1), (1, 0), (0, -1), (-1, 0)):
+                    yy, xx = y + dy, x + dx
+                    if 0 <= yy < h and 0 <= xx < w:
+                        b = labels[yy, xx]
+                        if b != 0 and b != s:
+                            out[i, b] += 1
     return out
