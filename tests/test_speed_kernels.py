@@ -511,7 +511,7 @@ def test_boundary_pairs_in_one_pass_are_the_horizontal_then_the_vertical_ones(se
         labels = np.ascontiguousarray(np.repeat(np.repeat(labels, 3, 0), 4, 1)[:30, :30])
     edges = rng.random(labels.shape) < 0.05
     z = rng.uniform(900.0, 1300.0, labels.shape).astype(np.float32)
-    got = surfaces._boundary_pairs(labels, edges, z)
+    got = surfaces._boundary_pairs(labels, edges, z, int(labels.max()) + 1)
     n = int(labels.max()) + 1
     h, w = labels.shape
     near_edge = cv2.dilate(edges.view(np.uint8), np.ones((3, 3), np.uint8)) > 0

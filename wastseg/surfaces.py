@@ -97,16 +97,18 @@ def merge_surfaces(
     labels = np.asarray(labels)
     check_shapes(labels=labels, edges=edges, depth_mm=depth_mm)
     out = labels.astype(np.int32, copy=True)
-    if not p.merge_surfaces or out.max() < 2:
+    if not p.merge_surfaces:
+        return out
+    n = int(out.max()) + 1
+    if n < 3:
         return out
     z = np.ascontiguousarray(depth_mm)
     if z.dtype not in (np.float32, np.float64):
         z = z.astype(np.float64)
-    pairs = _boundary_pairs(out, np.ascontiguousarray(edges, bool), z)
+    pairs = _boundary_pairs(out, np.ascontiguousarray(edges, bool), z, n)
     if pairs is None:
         return out
     code, on_edge, junction, za, zb, ys, xs = pairs
-    n = int(out.max()) + 1
     groups, counts, share, order, starts = _groups(code, on_edge, junction, MIN_STEP_PAIRS)
     joins = Joins(n)
     for g in np.flatnonzero((counts >= MIN_BOUNDARY_PX) & (share <= p.merge_max_edge_share)):
@@ -128,13 +130,13 @@ def merge_surfaces(
 
 
 def _boundary_pairs(
-    labels: np.ndarray, edges: np.ndarray, z: np.ndarray
+    labels: np.ndarray, edges: np.ndarray, z: np.ndarray, n: int
 ) -> tuple[np.ndarray, ...] | None:
     """Every pair of 4-adjacent pixels of two different segments: the pair's code
-    ``min * n + max``, whether it touches an edge (3x3 round either pixel), whether it is a
-    junction pair (a label other than the two within JUNCTION_PX of its first pixel), both
-    depths and the first pixel's y, x (horizontal pairs first, then vertical, each in raster
-    order)."""
+    ``min * n + max`` (``n``: the largest label + 1), whether it touches an edge (3x3 round
+    either pixel), whether it is a junction pair (a label other than the two within
+    JUNCTION_PX of its first pixel), both depths and the first pixel's y, x (horizontal pairs
+    first, then vertical, each in raster order)."""
     m_h, m_v = _count_pairs(labels)
     m = m_h + m_v
     if m == 0:
@@ -144,7 +146,7 @@ def _boundary_pairs(
     junction = np.empty(m, np.bool_)
     za, zb = np.empty(m, z.dtype), np.empty(m, z.dtype)
     ys, xs = np.empty(m, np.int64), np.empty(m, np.int64)
-    n = np.int64(labels.max()) + 1
+    n = np.int64(n)
     _fill_pairs(labels, edges, z, n, m_h, code, on_edge, junction, za, zb, ys, xs, JUNCTION_PX)
     return code, on_edge, junction, za, zb, ys, xs
 

@@ -108,11 +108,13 @@ def merge_walls(
         check_shapes(labels=labels, height_mm=height_mm)
     lean = p.wall_lean if height_mm is not None else 0.0
     out = labels.astype(np.int32, copy=True)
-    if p.wall_max_offset_mm <= 0 or p.wall_max_px <= 0 or out.max() < 2:
+    if p.wall_max_offset_mm <= 0 or p.wall_max_px <= 0:
         return out
     z = np.asarray(depth_mm)
-    n = int(out.max()) + 1
     boxes, moments = label_stats(out)
+    n = len(boxes)  # the largest label + 1
+    if n < 3:
+        return out
     area = moments[:, 0]
     small = (area > 0) & (area <= p.wall_max_px)
     small[0] = False
