@@ -682,3 +682,23 @@ def test_wall_contacts_from_the_sides_boxes_equal_the_full_image_count(seed) -> 
     got = walls._contact_counts(labels, sides, boxes, n)
     assert got.dtype == want.dtype
     np.testing.assert_array_equal(got, want)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_deep_points_are_the_fancy_indexed_far_points(seed) -> None:
+    rng = np.random.default_rng(seed)
+    mask = np.zeros((60, 70), np.uint8)
+    for _ in range(6):  # overlapping boxes: an outline with notches
+        y, x = rng.integers(5, 45), rng.integers(5, 55)
+        mask[y : y + rng.integers(3, 15), x : x + rng.integers(3, 15)] = 1
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    c = max(contours, key=len)
+    defects = cv2.convexityDefects(c, cv2.convexHull(c, returnPoints=False))
+    if defects is None:
+        defects = np.zeros((0, 1, 4), np.int32)
+    d = defects.reshape(-1, 4)
+    for min_depth in (0, 256, 2.5 * 256, 10**9):
+        want = c[d[d[:, 3] >= min_depth, 2], 0]
+        got = necks._deep_points(c, d, min_depth)
+        assert got.dtype == want.dtype
+        np.testing.assert_array_equal(got, want)

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
+from numba import njit
 
 from wastseg.labels import label_stats
 from wastseg.params import RefineParams
@@ -126,8 +127,7 @@ def _best_cut(
         return None
     if defects is None:
         return None
-    d = defects.reshape(-1, 4)
-    far = c[d[d[:, 3] >= p.neck_min_depth_px * 256, 2], 0]
+    far = _deep_points(c, defects.reshape(-1, 4), p.neck_min_depth_px * 256)
     if len(far) < 2:
         return None  # no pair to cut between
     sup = support[y0:y1, x0:x1]
@@ -176,3 +176,20 @@ def _support(
     on = line.view(bool) & inside[y0:y1, x0:x1]
     n = np.count_nonzero(on)
     return np.count_nonzero(on & sup[y0:y1, x0:x1]) / n if n else None
+
+
+@njit(cache=True, nogil=True)
+def _deep_points(contour, defects, min_depth):
+    """The far points ((k, 2) x, y of ``contour``, (n, 1, 2)) of the convexity ``defects``
+    ((m, 4): start, end, far point index, depth * 256) at least ``min_depth`` deep."""
+    k = 0
+    for i in range(defects.shape[0]):
+        if defects[i, 3] >= min_depth:
+            k += 1
+    out = np.empty((k, 2), contour.dtype)
+    k = 0
+    for i in range(defects.shape[0]):
+        if defects[i, 3] >= min_depth:
+            out[k] = contour[defects[i, 2], 0]
+            k += 1
+    return out
