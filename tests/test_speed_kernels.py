@@ -702,3 +702,13 @@ def test_deep_points_are_the_fancy_indexed_far_points(seed) -> None:
         got = necks._deep_points(c, d, min_depth)
         assert got.dtype == want.dtype
         np.testing.assert_array_equal(got, want)
+
+
+def test_apply_lut_is_fancy_indexing_in_place() -> None:
+    rng = np.random.default_rng(5)
+    labels = rng.integers(0, 40, (37, 53)).astype(np.int32)
+    lut = rng.integers(0, 40, 40).astype(np.int32)
+    want = lut[labels]
+    got = surfaces._apply_lut(labels, lut)
+    assert got is labels and got.dtype == want.dtype
+    np.testing.assert_array_equal(got, want)
