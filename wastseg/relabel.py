@@ -479,14 +479,18 @@ def _nearest(
     outward from the pixel's x, starting from the previous pixel's answer; the image term
     alone, ``w_xy |dx| / (S_max wsum)``, bounds the distance of every candidate farther along
     x, so the search stops once it exceeds the best distance. Ties go to the lower
-    superpixel index, as in a scan of all candidates in index order.
+    superpixel index, as in a scan of all candidates in index order. The candidates' features
+    (and xy scales) are copied once into arrays in that sorted order: a search reads them
+    consecutively instead of gathering from four superpixel tables.
     """
     m = pix_comp.shape[0]
     k = cand_ptr.shape[0] - 1
     wsum = w_lab + w_dep + w_xy
     # each region's candidates sorted by x, and its largest xy scale (a lower bound's divisor)
-    order = np.empty(cand.shape[0], np.int64)
-    cx = np.empty(cand.shape[0], np.float32)
+    ne = cand.shape[0]
+    order = np.empty(ne, np.int64)
+    cx = np.empty(ne, np.float32)
+    f = np.empty((ne, 7), np.float32)  # per sorted candidate: L, a, b, depth, x, y, xy scale
     s_max = np.zeros(k, np.float32)
     for c in range(k):
         a, b = cand_ptr[c], cand_ptr[c + 1]
@@ -498,13 +502,29 @@ def _nearest(
                 s_max[c] = sc
         o = np.argsort(xs, kind="mergesort")
         for e in range(b - a):
-            order[a + e] = cand[a + o[e]]
+            i = cand[a + o[e]]
+            order[a + e] = i
             cx[a + e] = xs[o[e]]
+            f[a + e, 0] = sp_lab[i, 0]
+            f[a + e, 1] = sp_lab[i, 1]
+            f[a + e, 2] = sp_lab[i, 2]
+            f[a + e, 3] = sp_dep[i]
+            f[a + e, 4] = sp_xy[i, 0]
+            f[a + e, 5] = sp_xy[i, 1]
+            f[a + e, 6] = s_xy[c] if s_xy[c] > 0 else sp_step[i]
     out = np.empty(m, np.int64)
+    prev = -1  # sorted position of the previous pixel's answer
     for t in range(m):
         c = pix_comp[t]
         a, b = cand_ptr[c], cand_ptr[c + 1]
         px = xy[t, 0]
+        py = xy[t, 1]
+        l0 = lab[t, 0]
+        l1 = lab[t, 1]
+        l2 = lab[t, 2]
+        z = dep[t]
+        sl = s_lab[c]
+        sd = s_dep[c]
         # first candidate with x >= px
         lo, hi = a, b
         while lo < hi:
@@ -517,21 +537,22 @@ def _nearest(
         left = lo - 1
         best = np.inf
         arg = -1
+        pos = -1
         scale = w_xy / (s_max[c] * wsum)
-        if t > 0 and pix_comp[t - 1] == c:  # the previous pixel's answer: a tight bound early
-            i = out[t - 1]
+        if t > 0 and pix_comp[t - 1] == c and prev >= 0:  # the previous answer: a tight bound
+            e = prev
             # Eq. 7 written out twice here: as an inlined numba function it ran 2.6x slower
-            a0 = lab[t, 0] - sp_lab[i, 0]
-            a1 = lab[t, 1] - sp_lab[i, 1]
-            a2 = lab[t, 2] - sp_lab[i, 2]
-            d_lab = np.sqrt(a0 * a0 + a1 * a1 + a2 * a2) / s_lab[c]
-            d_dep = abs(dep[t] - sp_dep[i]) / s_dep[c]
-            b0 = xy[t, 0] - sp_xy[i, 0]
-            b1 = xy[t, 1] - sp_xy[i, 1]
-            sxy = s_xy[c] if s_xy[c] > 0 else sp_step[i]
-            d_xy = np.sqrt(b0 * b0 + b1 * b1) / sxy
+            a0 = l0 - f[e, 0]
+            a1 = l1 - f[e, 1]
+            a2 = l2 - f[e, 2]
+            d_lab = np.sqrt(a0 * a0 + a1 * a1 + a2 * a2) / sl
+            d_dep = abs(z - f[e, 3]) / sd
+            b0 = px - f[e, 4]
+            b1 = py - f[e, 5]
+            d_xy = np.sqrt(b0 * b0 + b1 * b1) / f[e, 6]
             best = (w_lab * d_lab + w_dep * d_dep + w_xy * d_xy) / wsum
-            arg = i
+            arg = order[e]
+            pos = e
         while left >= a or right < b:
             if right < b and (left < a or cx[right] - px <= px - cx[left]):
                 e = right
@@ -545,21 +566,22 @@ def _nearest(
             # the bound against the same term inside Eq. 7)
             if gap * scale > best * np.float32(1.0001):
                 break
-            i = order[e]
-            a0 = lab[t, 0] - sp_lab[i, 0]
-            a1 = lab[t, 1] - sp_lab[i, 1]
-            a2 = lab[t, 2] - sp_lab[i, 2]
-            d_lab = np.sqrt(a0 * a0 + a1 * a1 + a2 * a2) / s_lab[c]
-            d_dep = abs(dep[t] - sp_dep[i]) / s_dep[c]
-            b0 = xy[t, 0] - sp_xy[i, 0]
-            b1 = xy[t, 1] - sp_xy[i, 1]
-            sxy = s_xy[c] if s_xy[c] > 0 else sp_step[i]
-            d_xy = np.sqrt(b0 * b0 + b1 * b1) / sxy
+            a0 = l0 - f[e, 0]
+            a1 = l1 - f[e, 1]
+            a2 = l2 - f[e, 2]
+            d_lab = np.sqrt(a0 * a0 + a1 * a1 + a2 * a2) / sl
+            d_dep = abs(z - f[e, 3]) / sd
+            b0 = px - f[e, 4]
+            b1 = py - f[e, 5]
+            d_xy = np.sqrt(b0 * b0 + b1 * b1) / f[e, 6]
             d = (w_lab * d_lab + w_dep * d_dep + w_xy * d_xy) / wsum
+            i = order[e]
             if d < best or (d == best and i < arg):
                 best = d
                 arg = i
+                pos = e
         out[t] = arg
+        prev = pos
     return out
 
 
