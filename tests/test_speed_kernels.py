@@ -712,3 +712,22 @@ def test_apply_lut_is_fancy_indexing_in_place() -> None:
     got = surfaces._apply_lut(labels, lut)
     assert got is labels and got.dtype == want.dtype
     np.testing.assert_array_equal(got, want)
+
+
+@pytest.mark.parametrize("shape", [(1, 1), (1, 6), (2, 2), (7, 9), (30, 41)])
+def test_edges_and_rim_match_bincount_and_contour_mask(shape) -> None:
+    from wastseg.ambiguous import _edges_and_rim
+    from wastseg.edges import contour_mask
+
+    rng = np.random.default_rng(shape[0] * 100 + shape[1])
+    n = 9
+    spl = rng.integers(1, n + 1, shape).astype(np.int32)
+    spl[rng.random(shape) < 0.2] = 0
+    big = np.zeros((shape[0] + 4, shape[1] + 6), bool)  # a strided view, as in the pipeline
+    big[2:-2, 3:-3] = rng.random(shape) < 0.3
+    edges = big[2:-2, 3:-3]
+    count, rim = _edges_and_rim(spl, edges, n)
+    np.testing.assert_array_equal(count, np.bincount(spl[edges], minlength=n + 1))
+    want = np.zeros(n + 1, bool)
+    want[spl[contour_mask((spl > 0).astype(np.int32))]] = True
+    np.testing.assert_array_equal(rim, want)

@@ -46,7 +46,6 @@ from functools import partial
 import numpy as np
 from numba import njit
 
-from wastseg.edges import contour_mask
 from wastseg.params import AmbiguousParams
 from wastseg.superpixels import Superpixels
 
@@ -206,12 +205,12 @@ def ambiguous_regions(sp: Superpixels, inner_edges: np.ndarray, p: AmbiguousPara
             f"labels (shape {sp.labels.shape})"
         )
     n = sp.n
-    edge_px = np.bincount(sp.labels[inner_edges], minlength=n + 1)[1:]
     y0, y1, x0, x1 = sp.box
-    spl = sp.labels[y0:y1, x0:x1]
-    rim = np.zeros(n + 1, bool)  # superpixels holding a pixel of a local mask's contour
-    rim[spl[contour_mask((spl > 0).astype(np.int32))]] = True
-    rim = rim[1:]
+    spl = sp.labels[y0:y1, x0:x1]  # no superpixel outside the box
+    # edge pixels per superpixel, and the rim: superpixels holding a pixel of a local mask's
+    # contour (contour_mask of the box's foreground)
+    edge_px, rim = _edges_and_rim(spl, inner_edges[y0:y1, x0:x1], n)
+    edge_px, rim = edge_px[1:], rim[1:]
     density = edge_px / np.maximum(sp.area, 1)
     sp_border = edge_px >= p.min_edge_px
     sp_amb = np.zeros(n, bool)
@@ -285,10 +284,7 @@ def ambiguous_regions(sp: Superpixels, inner_edges: np.ndarray, p: AmbiguousPara
         else:  # no accepted region (or nothing effective left): the mask is one object
             n_bodies += 1
             sp_body[in_mask] = n_bodies
-    y0, y1, x0, x1 = sp.box
     crop = (slice(y0, y1), slice(x0, x1))
-    spl = sp.labels[crop]
-
     borderline = np.zeros(sp.labels.shape, np.int32)
     ambiguous = np.zeros(sp.labels.shape, bool)
     bodies = np.zeros(sp.labels.shape, np.int32)
@@ -410,6 +406,35 @@ def _paint(spl, cand, amb, body, out_cand, out_amb, out_body):
                 out_cand[y, x] = cand[v - 1]
                 out_amb[y, x] = amb[v - 1]
                 out_body[y, x] = body[v - 1]
+
+
+@njit(cache=True, nogil=True)
+def _edges_and_rim(spl, edges, n):
+    """Per superpixel id 0..n: its ``edges`` pixels (``np.bincount(spl[edges])``) and whether
+    it holds a pixel of ``contour_mask(spl > 0)`` (a 4-neighbour at 0 or off ``spl``), in one
+    pass."""
+    h, w = spl.shape
+    count = np.zeros(n + 1, np.int64)
+    rim = np.zeros(n + 1, np.bool_)
+    for y in range(h):
+        for x in range(w):
+            v = spl[y, x]
+            if edges[y, x]:
+                count[v] += 1
+            if v == 0 or rim[v]:
+                continue
+            if (
+                y == 0
+                or x == 0
+                or y == h - 1
+                or x == w - 1
+                or spl[y - 1, x] == 0
+                or spl[y + 1, x] == 0
+                or spl[y, x - 1] == 0
+                or spl[y, x + 1] == 0
+            ):
+                rim[v] = True
+    return count, rim
 
 
 @njit(cache=True, nogil=True)
