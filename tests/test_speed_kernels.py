@@ -731,3 +731,33 @@ def test_edges_and_rim_match_bincount_and_contour_mask(shape) -> None:
     want = np.zeros(n + 1, bool)
     want[spl[contour_mask((spl > 0).astype(np.int32))]] = True
     np.testing.assert_array_equal(rim, want)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_shrink_steps_match_the_numpy_masks(seed) -> None:
+    from wastseg.ambiguous import _parts, _shrink_steps
+
+    rng = np.random.default_rng(seed)
+    n = 60
+    a = sparse.random(n, n, density=0.03, random_state=seed, format="csr")
+    a = ((a + a.T) > 0).tocsr()
+    indptr, indices = a.indptr.astype(np.int64), a.indices.astype(np.int64)
+    in_mask = rng.random(n) < 0.8
+    nodes = np.flatnonzero(in_mask)
+    initial = in_mask & (rng.random(n) < 0.4)
+    density = rng.integers(0, 5, n) / 4.0  # coarse: ties at the thresholds
+    if seed == 0:  # one density: every core is the whole region
+        density[:] = 0.5
+    area = rng.integers(1, 100, n)
+    top = float(density[initial].max())
+    for max_exp in (0, 1, 4):
+        q, core_area = _shrink_steps(
+            indptr, indices, nodes, initial, in_mask, density, area, top, max_exp, 3
+        )
+        for s in range(1, max(1, max_exp) + 1):
+            core = initial & (density >= top * s / (max_exp + 1))
+            if not core.any() or core.sum() == initial.sum():
+                assert q[s] == -1
+                continue
+            assert q[s] == _parts(indptr, indices, nodes, core, in_mask, 3)
+            assert core_area[s] == area[core].sum()

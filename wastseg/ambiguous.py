@@ -342,14 +342,24 @@ def _evaluate(
     if parts < 2 and p.shrink and initial.sum() > 1:
         top = float(density[initial].max())
         best = None
+        steps_q, steps_area = _shrink_steps(
+            indptr,
+            indices,
+            nodes,
+            initial,
+            in_mask,
+            density,
+            area,
+            top,
+            p.max_expansions,
+            p.min_part_superpixels,
+        )
         for s in range(1, max(1, p.max_expansions) + 1):
-            core = initial & (density >= top * s / (p.max_expansions + 1))
-            if not core.any() or core.sum() == initial.sum():
-                continue
-            q = _parts(indptr, indices, nodes, core, in_mask, p.min_part_superpixels)
+            q = int(steps_q[s])  # -1: the core is empty or the whole region
             if q < 2:
                 continue
-            sc = score(int(area[core].sum()), mask_area, s, True, p.score_form)
+            core = initial & (density >= top * s / (p.max_expansions + 1))
+            sc = score(int(steps_area[s]), mask_area, s, True, p.score_form)
             if best is None or sc > best[0]:
                 best = (sc, core, q, s)
             if sc >= p.score_threshold:
@@ -468,6 +478,37 @@ def _parts(indptr, indices, nodes, removed, in_mask, min_sp):
         if size >= min_sp:
             out += 1
     return out
+
+
+@njit(cache=True, nogil=True)
+def _shrink_steps(indptr, indices, nodes, initial, in_mask, density, area, top, max_exp, min_sp):
+    """Per shrink step ``s = 1 .. max(1, max_exp)`` (row s): the effective parts left by the
+    core ``initial & (density >= top * s / (max_exp + 1))`` and the core's area; parts -1
+    when the core is empty or all of ``initial``."""
+    n = initial.shape[0]
+    steps = max(1, max_exp)
+    q = np.full(steps + 1, -1, np.int64)
+    core_area = np.zeros(steps + 1, np.int64)
+    n_initial = 0
+    for v in range(n):
+        if initial[v]:
+            n_initial += 1
+    core = np.zeros(n, np.bool_)
+    for s in range(1, steps + 1):
+        thr = top * s / (max_exp + 1)
+        cnt = 0
+        a = 0
+        for v in range(n):
+            c = initial[v] and density[v] >= thr
+            core[v] = c
+            if c:
+                cnt += 1
+                a += area[v]
+        if cnt == 0 or cnt == n_initial:
+            continue
+        q[s] = _parts(indptr, indices, nodes, core, in_mask, min_sp)
+        core_area[s] = a
+    return q, core_area
 
 
 @njit(cache=True, nogil=True)
