@@ -761,3 +761,52 @@ def test_shrink_steps_match_the_numpy_masks(seed) -> None:
                 continue
             assert q[s] == _parts(indptr, indices, nodes, core, in_mask, 3)
             assert core_area[s] == area[core].sum()
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_pairs_match_numpy_unique_of_the_edge_codes(seed) -> None:
+    from wastseg.relabel import _pairs
+
+    rng = np.random.default_rng(seed)
+    n = 50
+    a = sparse.random(n, n, density=0.1, random_state=seed, format="csr")
+    a = ((a + a.T) > 0).tocsr()
+    indptr, indices = a.indptr.astype(np.int64), a.indices.astype(np.int64)
+    comp = rng.integers(-1, 4, n).astype(np.int64)
+    sp_body = np.where(rng.random(n) < 0.5, rng.integers(1, 5, n), 0).astype(np.int32)
+    if seed == 0:
+        sp_body[:] = 0  # no pair at all
+    src = np.repeat(np.arange(n), np.diff(indptr))
+    keep = (comp[src] >= 0) & (sp_body[indices] > 0)
+    pairs = np.unique(comp[src[keep]] * (n + 1) + indices[keep])
+    pc, pd = _pairs(indptr, indices, comp, sp_body)
+    assert pc.dtype == pd.dtype == np.int64 and (pc.size > 0) == (seed != 0)
+    np.testing.assert_array_equal(pc, pairs // (n + 1))
+    np.testing.assert_array_equal(pd, pairs % (n + 1))
+
+
+@pytest.mark.parametrize("shape", [(1, 1), (4, 7), (23, 31)])
+def test_gather_matches_nonzero_and_fancy_indexing(shape) -> None:
+    from wastseg.relabel import _gather
+
+    rng = np.random.default_rng(shape[1])
+    spl = rng.integers(1, 12, shape).astype(np.int32)
+    big = np.zeros((shape[0] + 2, shape[1] + 5), bool)  # a strided view, as in the pipeline
+    big[1:-1, 2:-3] = rng.random(shape) < 0.4
+    amb = big[1:-1, 2:-3]
+    comp = rng.integers(0, 5, 11).astype(np.int64)
+    pixel_lab = rng.random(shape + (3,)).astype(np.float32)
+    pixel_depth = rng.random(shape).astype(np.float32) * 1000
+    got = _gather(amb, np.count_nonzero(amb), spl, comp, pixel_lab, pixel_depth, 30, 17)
+    ys, xs = np.nonzero(amb)
+    want = (
+        ys,
+        xs,
+        comp[spl[ys, xs] - 1],
+        pixel_lab[ys, xs],
+        pixel_depth[ys, xs],
+        np.stack([xs + 17, ys + 30], axis=1).astype(np.float32),
+    )
+    for g, w in zip(got, want, strict=True):
+        assert g.dtype == w.dtype
+        np.testing.assert_array_equal(g, w)

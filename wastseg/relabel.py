@@ -95,11 +95,17 @@ def relabel(
     y0, y1, x0, x1 = sp.box
     crop = (slice(y0, y1), slice(x0, x1))
     spl = sp.labels[crop]
-    ys, xs = np.nonzero(amb.ambiguous[crop])
-    pix_comp = comp[spl[ys, xs] - 1]
-    lab = sp.pixel_lab[ys, xs]
-    dep = sp.pixel_depth_mm[ys, xs]
-    xy = np.stack([xs + x0, ys + y0], axis=1).astype(np.float32)
+    amb_crop = amb.ambiguous[crop]
+    ys, xs, pix_comp, lab, dep, xy = _gather(
+        amb_crop,
+        np.count_nonzero(amb_crop),
+        spl,
+        comp,
+        sp.pixel_lab,
+        sp.pixel_depth_mm,
+        np.int64(y0),
+        np.int64(x0),
+    )
     if p.normalisation == "region":
         s_lab, s_dep, s_xy = _region_spreads(pix_comp, k, lab, dep, xy)
     else:
@@ -425,11 +431,7 @@ def _candidates(
     sp_local: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:
     """CSR (ptr, superpixel indices) of the body superpixels adjacent to each region."""
-    src = np.repeat(np.arange(len(indptr) - 1), np.diff(indptr))
-    dst = indices
-    keep = (comp[src] >= 0) & (sp_body[dst] > 0)
-    pairs = np.unique(comp[src[keep]] * (len(comp) + 1) + dst[keep])
-    pc, pd = pairs // (len(comp) + 1), pairs % (len(comp) + 1)
+    pc, pd = _pairs(indptr, indices, comp, sp_body)
     counts = np.bincount(pc, minlength=k)
     missing = np.flatnonzero(counts == 0)
     if missing.size:  # a region touching no body: every body superpixel of its local mask
@@ -446,6 +448,63 @@ def _candidates(
         counts = np.bincount(pc, minlength=k)
     ptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
     return ptr, pd.astype(np.int64)
+
+
+@njit(cache=True, nogil=True)
+def _pairs(indptr, indices, comp, sp_body):
+    """The distinct (region, adjacent body superpixel) pairs, sorted by region then superpixel:
+    ``np.unique`` of the codes ``region * (n + 1) + superpixel`` over the CSR's edges, split."""
+    n = comp.shape[0]
+    codes = np.empty(indices.shape[0], np.int64)
+    m = 0
+    for v in range(n):
+        c = comp[v]
+        if c < 0:
+            continue
+        for e in range(indptr[v], indptr[v + 1]):
+            u = indices[e]
+            if sp_body[u] > 0:
+                codes[m] = c * (n + 1) + u
+                m += 1
+    codes = np.sort(codes[:m])
+    pc = np.empty(m, np.int64)
+    pd = np.empty(m, np.int64)
+    j = 0
+    for t in range(m):
+        if t == 0 or codes[t] != codes[t - 1]:
+            pc[j] = codes[t] // (n + 1)
+            pd[j] = codes[t] % (n + 1)
+            j += 1
+    return pc[:j], pd[:j]
+
+
+@njit(cache=True, nogil=True)
+def _gather(amb, m, spl, comp, pixel_lab, pixel_depth, y0, x0):
+    """The ``m`` pixels of ``amb`` in raster order (``np.nonzero``): rows, columns, the region
+    of their superpixel, their LAB and depth, and their frame position (x, y) as float32."""
+    ys = np.empty(m, np.int64)
+    xs = np.empty(m, np.int64)
+    pix_comp = np.empty(m, np.int64)
+    lab = np.empty((m, 3), np.float32)
+    dep = np.empty(m, np.float32)
+    xy = np.empty((m, 2), np.float32)
+    h, w = amb.shape
+    t = 0
+    for y in range(h):
+        for x in range(w):
+            if not amb[y, x]:
+                continue
+            ys[t] = y
+            xs[t] = x
+            pix_comp[t] = comp[spl[y, x] - 1]
+            lab[t, 0] = pixel_lab[y, x, 0]
+            lab[t, 1] = pixel_lab[y, x, 1]
+            lab[t, 2] = pixel_lab[y, x, 2]
+            dep[t] = pixel_depth[y, x]
+            xy[t, 0] = np.float32(x + x0)
+            xy[t, 1] = np.float32(y + y0)
+            t += 1
+    return ys, xs, pix_comp, lab, dep, xy
 
 
 def _region_spreads(
