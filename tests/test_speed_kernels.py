@@ -810,3 +810,36 @@ def test_gather_matches_nonzero_and_fancy_indexing(shape) -> None:
     for g, w in zip(got, want, strict=True):
         assert g.dtype == w.dtype
         np.testing.assert_array_equal(g, w)
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_expand_rings_match_growing_and_searching_each_step(seed) -> None:
+    from wastseg.ambiguous import _expand, _grow_in, _parts
+
+    rng = np.random.default_rng(seed)
+    n = 80
+    a = sparse.random(n, n, density=[0.03, 0.06][seed % 2], random_state=seed, format="csr")
+    a = ((a + a.T) > 0).tocsr()
+    indptr, indices = a.indptr.astype(np.int64), a.indices.astype(np.int64)
+    in_mask = rng.random(n) < 0.85
+    nodes = np.flatnonzero(in_mask)
+    rim = rng.random(n) < 0.3
+    seen = set()
+    for trial in range(12):
+        initial = in_mask & (rng.random(n) < [0.02, 0.1, 0.3][trial % 3])
+        for max_exp in (0, 1, 4):
+            for min_sp in (1, 3):
+                region = initial.copy()  # Eq. 4-5 step by step, as before the rings
+                parts = _parts(indptr, indices, nodes, region, in_mask, min_sp)
+                x = 0
+                while parts < 2 and x < max_exp:
+                    grown = _grow_in(indptr, indices, nodes, region, in_mask)
+                    if grown.sum() == region.sum():
+                        break
+                    region, x = grown, x + 1
+                    parts = _parts(indptr, indices, nodes, region, in_mask, min_sp)
+                got = _expand(indptr, indices, nodes, initial, in_mask, rim, max_exp, min_sp, False)
+                np.testing.assert_array_equal(got[0], region)
+                assert (got[1], got[2]) == (parts, x)
+                seen.add((min(parts, 2), x))
+    assert len(seen) >= 3  # splits, no splits, several step counts

@@ -526,8 +526,93 @@ def _grow_in(indptr, indices, nodes, member, allowed):
 
 
 @njit(cache=True, nogil=True)
+def _expand_rings(indptr, indices, nodes, initial, in_mask, max_exp, min_sp):
+    """Eq. 4-5 without rim closing, from one search instead of one per step.
+
+    Expansion ``x`` is the set of mask nodes at most ``x`` hops from ``initial`` (through mask
+    nodes), so one breadth-first search (to ``max_exp`` hops) gives every ring, and the
+    effective parts of every ``M_local - B^x`` come from one union-find that adds the nodes
+    farthest first. The loop of :func:`_expand` then runs on those counts: the same region,
+    parts and x.
+    """
+    n = in_mask.shape[0]
+    dist = np.full(n, -1, np.int64)  # hops from initial; -1: farther than max_exp (or never)
+    queue = np.empty(nodes.shape[0], np.int64)
+    tail = 0
+    for v in nodes:
+        if initial[v]:
+            dist[v] = 0
+            queue[tail] = v
+            tail += 1
+    ring = np.zeros(max_exp + 2, np.int64)  # nodes at each distance
+    head = 0
+    while head < tail:
+        v = queue[head]
+        head += 1
+        dv = dist[v]
+        ring[dv] += 1
+        if dv >= max_exp:
+            continue
+        for e in range(indptr[v], indptr[v + 1]):
+            u = indices[e]
+            if in_mask[u] and dist[u] < 0:
+                dist[u] = dv + 1
+                queue[tail] = u
+                tail += 1
+    # effective parts of {dist > x} for x = max_exp .. 0: add nodes farthest first
+    parent = np.arange(n)
+    size = np.zeros(n, np.int64)
+    added = np.zeros(n, np.bool_)
+    parts = np.zeros(max_exp + 1, np.int64)
+    eff = 0
+    for x in range(max_exp, -1, -1):
+        for v in nodes:
+            dv = dist[v]
+            if not in_mask[v] or added[v] or (dv >= 0 and dv <= x):
+                continue
+            added[v] = True
+            size[v] = 1
+            if min_sp <= 1:
+                eff += 1
+            for e in range(indptr[v], indptr[v + 1]):
+                u = indices[e]
+                if not added[u]:
+                    continue
+                a = v
+                while parent[a] != a:
+                    parent[a] = parent[parent[a]]
+                    a = parent[a]
+                b = u
+                while parent[b] != b:
+                    parent[b] = parent[parent[b]]
+                    b = parent[b]
+                if a == b:
+                    continue
+                sa, sb = size[a], size[b]
+                eff -= (sa >= min_sp) + (sb >= min_sp)
+                eff += sa + sb >= min_sp
+                if sa < sb:
+                    a, b = b, a
+                parent[b] = a
+                size[a] = sa + sb
+        parts[x] = eff
+    x = 0
+    while parts[x] < 2 and x < max_exp:
+        if ring[x + 1] == 0:  # nothing left to grow into
+            break
+        x += 1
+    region = initial.copy()
+    for v in nodes:
+        if dist[v] > 0 and dist[v] <= x:
+            region[v] = True
+    return region, parts[x], x
+
+
+@njit(cache=True, nogil=True)
 def _expand(indptr, indices, nodes, initial, in_mask, rim, max_exp, min_sp, rim_close):
     """Eq. 4-5 (with optional rim closing): the final region, its effective parts and x."""
+    if not rim_close:
+        return _expand_rings(indptr, indices, nodes, initial, in_mask, max_exp, min_sp)
     region = initial.copy()
     parts = _parts(indptr, indices, nodes, region, in_mask, min_sp)
     x = 0
