@@ -559,42 +559,23 @@ def _expand_rings(indptr, indices, nodes, initial, in_mask, max_exp, min_sp):
                 dist[u] = dv + 1
                 queue[tail] = u
                 tail += 1
-    # effective parts of {dist > x} for x = max_exp .. 0: add nodes farthest first
+    # effective parts of {dist > x} for x = max_exp .. 0: add nodes farthest first (those
+    # never reached, then the queue backwards: it holds the others by distance)
     parent = np.arange(n)
     size = np.zeros(n, np.int64)
     added = np.zeros(n, np.bool_)
     parts = np.zeros(max_exp + 1, np.int64)
     eff = 0
+    j = tail  # queue[j:] has been added
     for x in range(max_exp, -1, -1):
-        for v in nodes:
-            dv = dist[v]
-            if not in_mask[v] or added[v] or (dv >= 0 and dv <= x):
-                continue
-            added[v] = True
-            size[v] = 1
-            if min_sp <= 1:
-                eff += 1
-            for e in range(indptr[v], indptr[v + 1]):
-                u = indices[e]
-                if not added[u]:
-                    continue
-                a = v
-                while parent[a] != a:
-                    parent[a] = parent[parent[a]]
-                    a = parent[a]
-                b = u
-                while parent[b] != b:
-                    parent[b] = parent[parent[b]]
-                    b = parent[b]
-                if a == b:
-                    continue
-                sa, sb = size[a], size[b]
-                eff -= (sa >= min_sp) + (sb >= min_sp)
-                eff += sa + sb >= min_sp
-                if sa < sb:
-                    a, b = b, a
-                parent[b] = a
-                size[a] = sa + sb
+        if x == max_exp:
+            for v in nodes:
+                if in_mask[v] and dist[v] < 0:
+                    eff = _uf_add(v, indptr, indices, parent, size, added, eff, min_sp)
+        else:
+            while j > 0 and dist[queue[j - 1]] == x + 1:
+                j -= 1
+                eff = _uf_add(queue[j], indptr, indices, parent, size, added, eff, min_sp)
         parts[x] = eff
     x = 0
     while parts[x] < 2 and x < max_exp:
@@ -606,6 +587,38 @@ def _expand_rings(indptr, indices, nodes, initial, in_mask, max_exp, min_sp):
         if dist[v] > 0 and dist[v] <= x:
             region[v] = True
     return region, parts[x], x
+
+
+@njit(cache=True, nogil=True)
+def _uf_add(v, indptr, indices, parent, size, added, eff, min_sp):
+    """Add node ``v`` to a union-find of the ``added`` nodes (union by size, path halving);
+    returns the new count of components with at least ``min_sp`` nodes."""
+    added[v] = True
+    size[v] = 1
+    if min_sp <= 1:
+        eff += 1
+    rv = v  # the root of v's component
+    for e in range(indptr[v], indptr[v + 1]):
+        u = indices[e]
+        if not added[u]:
+            continue
+        b = u
+        while parent[b] != b:
+            parent[b] = parent[parent[b]]
+            b = parent[b]
+        if b == rv:
+            continue
+        sa, sb = size[rv], size[b]
+        eff -= (sa >= min_sp) + (sb >= min_sp)
+        eff += sa + sb >= min_sp
+        if sa < sb:
+            parent[rv] = b
+            size[b] = sa + sb
+            rv = b
+        else:
+            parent[b] = rv
+            size[rv] = sa + sb
+    return eff
 
 
 @njit(cache=True, nogil=True)
