@@ -843,3 +843,39 @@ def test_expand_rings_match_growing_and_searching_each_step(seed) -> None:
                 assert (got[1], got[2]) == (parts, x)
                 seen.add((min(parts, 2), x))
     assert len(seen) >= 3  # splits, no splits, several step counts
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_expand_and_shrink_match_its_parts_and_numpy(seed) -> None:
+    from wastseg.ambiguous import _expand, _expand_and_shrink, _shrink_steps
+
+    rng = np.random.default_rng(seed)
+    n = 70
+    a = sparse.random(n, n, density=0.05, random_state=seed, format="csr")
+    a = ((a + a.T) > 0).tocsr()
+    g = (a.indptr.astype(np.int64), a.indices.astype(np.int64))
+    in_mask = rng.random(n) < 0.9
+    nodes = np.flatnonzero(in_mask)
+    rim = rng.random(n) < 0.3
+    density = rng.integers(0, 5, n) / 4.0
+    area = rng.integers(1, 100, n)
+    for trial in range(10):
+        initial = in_mask & (rng.random(n) < [0.03, 0.2][trial % 2])
+        if not initial.any():
+            continue
+        for shrink, rim_close in ((True, False), (False, False), (True, True)):
+            got = _expand_and_shrink(
+                *g, nodes, initial, in_mask, rim, density, area, 4, 3, rim_close, shrink
+            )
+            region, parts, x = _expand(*g, nodes, initial, in_mask, rim, 4, 3, rim_close)
+            np.testing.assert_array_equal(got[0], region)
+            assert got[1:5] == (parts, x, initial.sum(), density[initial].max())
+            if parts < 2 and shrink and initial.sum() > 1:
+                want = _shrink_steps(*g, nodes, initial, in_mask, density, area, got[4], 4, 3)
+            else:
+                want = (np.full(5, -1), np.zeros(5))
+            np.testing.assert_array_equal(got[5], want[0])
+            np.testing.assert_array_equal(got[6], want[1])
+            assert got[7] == area[region].sum()
+            np.testing.assert_array_equal(got[8], np.flatnonzero(initial) + 1)
+            np.testing.assert_array_equal(got[9], np.flatnonzero(region) + 1)

@@ -325,35 +325,27 @@ def _evaluate(
     local: int,
 ) -> tuple[CandidateRegion, np.ndarray]:
     """Expand (and optionally shrink) one borderline region; score it (Eq. 4-6)."""
-    region, parts, x = _expand(
-        indptr,
-        indices,
-        nodes,
-        initial,
-        in_mask,
-        rim,
-        p.max_expansions,
-        p.min_part_superpixels,
-        p.rim_close,
-    )
-    shrinks = 0
-    expansions = x
-    how = ""
-    if parts < 2 and p.shrink and initial.sum() > 1:
-        top = float(density[initial].max())
-        best = None
-        steps_q, steps_area = _shrink_steps(
+    region, parts, x, n_initial, top, steps_q, steps_area, area_px, initial_ids, region_ids = (
+        _expand_and_shrink(
             indptr,
             indices,
             nodes,
             initial,
             in_mask,
+            rim,
             density,
             area,
-            top,
             p.max_expansions,
             p.min_part_superpixels,
+            p.rim_close,
+            p.shrink,
         )
+    )
+    shrinks = 0
+    expansions = x
+    how = ""
+    if parts < 2 and p.shrink and n_initial > 1:
+        best = None
         for s in range(1, max(1, p.max_expansions) + 1):
             q = int(steps_q[s])  # -1: the core is empty or the whole region
             if q < 2:
@@ -368,9 +360,11 @@ def _evaluate(
             _, region, parts, shrinks = best
             expansions = 0
             how = "shrink"
+            area_px = area[region].sum()
+            region_ids = np.flatnonzero(region) + 1
     split = parts >= 2
     y = shrinks if how == "shrink" else expansions
-    area_px = int(area[region].sum())
+    area_px = int(area_px)
     s_val = score(area_px, mask_area, y, split, p.score_form)
     accepted = split and s_val >= p.score_threshold
     steps = (
@@ -390,8 +384,8 @@ def _evaluate(
     rec = CandidateRegion(
         id=cid,
         local=local,
-        initial=tuple((np.flatnonzero(initial) + 1).tolist()),
-        superpixels=tuple((np.flatnonzero(region) + 1).tolist()),
+        initial=tuple(initial_ids.tolist()),
+        superpixels=tuple(region_ids.tolist()),
         area_px=area_px,
         mask_area_px=mask_area,
         expansions=expansions,
@@ -478,6 +472,50 @@ def _parts(indptr, indices, nodes, removed, in_mask, min_sp):
         if size >= min_sp:
             out += 1
     return out
+
+
+@njit(cache=True, nogil=True)
+def _expand_and_shrink(
+    indptr, indices, nodes, initial, in_mask, rim, density, area, max_exp, min_sp, rim_close, shrink
+):
+    """:func:`_expand`, then (when the region does not split, ``shrink`` is on and it has two
+    or more superpixels) :func:`_shrink_steps`, in one call; with the region's size and
+    strongest density, the final region's area and the ids (1-based) of both regions."""
+    region, parts, x = _expand(
+        indptr, indices, nodes, initial, in_mask, rim, max_exp, min_sp, rim_close
+    )
+    n = initial.shape[0]
+    n_initial = 0
+    top = -np.inf
+    for v in range(n):
+        if initial[v]:
+            n_initial += 1
+            top = max(top, density[v])
+    if parts < 2 and shrink and n_initial > 1:
+        q, core_area = _shrink_steps(
+            indptr, indices, nodes, initial, in_mask, density, area, top, max_exp, min_sp
+        )
+    else:
+        q = np.full(max(1, max_exp) + 1, -1, np.int64)
+        core_area = np.zeros(max(1, max_exp) + 1, np.int64)
+    region_area = 0
+    n_region = 0
+    for v in range(n):
+        if region[v]:
+            region_area += area[v]
+            n_region += 1
+    initial_ids = np.empty(n_initial, np.int64)
+    region_ids = np.empty(n_region, np.int64)
+    i = 0
+    j = 0
+    for v in range(n):
+        if initial[v]:
+            initial_ids[i] = v + 1
+            i += 1
+        if region[v]:
+            region_ids[j] = v + 1
+            j += 1
+    return region, parts, x, n_initial, top, q, core_area, region_area, initial_ids, region_ids
 
 
 @njit(cache=True, nogil=True)
