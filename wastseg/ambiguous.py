@@ -661,7 +661,10 @@ def _uf_add(v, indptr, indices, parent, size, added, eff, min_sp):
 
 @njit(cache=True, nogil=True)
 def _expand(indptr, indices, nodes, initial, in_mask, rim, max_exp, min_sp, rim_close):
-    """Eq. 4-5 (with optional rim closing): the final region, its effective parts and x."""
+    """Eq. 4-5 (with optional rim closing): the final region, its effective parts and x.
+
+    Without rim closing the answer comes from :func:`_expand_rings`; the step-by-step loop
+    below (grow, then search the rest of the mask) is the rim-closing path only."""
     if not rim_close:
         return _expand_rings(indptr, indices, nodes, initial, in_mask, max_exp, min_sp)
     region = initial.copy()
