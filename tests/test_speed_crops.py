@@ -89,3 +89,19 @@ def test_the_local_masks_box_given_or_found_gives_the_same_layers(model, corner)
     np.testing.assert_array_equal(
         inner_edges(e, local, EdgeParams()), inner_edges(e, local, EdgeParams(), box=box)
     )
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_nonzero_box_within_a_box_holding_the_nonzeros_equals_the_full_scan(seed) -> None:
+    rng = np.random.default_rng(seed)
+    h, w = rng.integers(1, 30, 2)
+    img = np.zeros((h, w), np.int32 if seed % 2 else bool)
+    y0, x0 = rng.integers(0, h), rng.integers(0, w)
+    y1, x1 = rng.integers(y0, h + 1), rng.integers(x0, w + 1)
+    if seed % 5:  # sparse nonzeros inside the box (some boxes stay empty)
+        k = rng.integers(0, 4)
+        ys, xs = rng.integers(y0, max(y1, y0 + 1), k), rng.integers(x0, max(x1, x0 + 1), k)
+        keep = (ys < y1) & (xs < x1)
+        img[ys[keep], xs[keep]] = 7 if img.dtype != bool else True
+    for pad in (0, 2):
+        assert nonzero_box(img, pad, within=(y0, y1, x0, x1)) == nonzero_box(img, pad)

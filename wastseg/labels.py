@@ -103,7 +103,9 @@ def padded_box(mask: np.ndarray, pad: int) -> tuple[int, int, int, int] | None:
     return grow_box(box, pad, mask.shape)
 
 
-def nonzero_box(image: np.ndarray, pad: int) -> tuple[int, int, int, int] | None:
+def nonzero_box(
+    image: np.ndarray, pad: int, within: tuple[int, int, int, int] | None = None
+) -> tuple[int, int, int, int] | None:
     """``padded_box(image != 0, pad)`` (:func:`padded_box`) in one pass over
     ``image``, without the boolean temporary.
 
@@ -112,6 +114,9 @@ def nonzero_box(image: np.ndarray, pad: int) -> tuple[int, int, int, int] | None
     image : (H, W) integer or bool ndarray
     pad : int
         Pixels added on every side (the box is clipped to the image).
+    within : (y0, y1, x0, x1), optional
+        A half-open box outside which ``image`` is known to be 0 (not checked): only this box
+        is scanned. The result is the same as without it.
 
     Returns
     -------
@@ -124,10 +129,16 @@ def nonzero_box(image: np.ndarray, pad: int) -> tuple[int, int, int, int] | None
     >>> nonzero_box(m, 1)
     (1, 4, 2, 5)
     """
-    y0, y1, x0, x1 = _nonzero_box(np.ascontiguousarray(image))
+    if within is None:
+        y0, y1, x0, x1 = _nonzero_box(np.ascontiguousarray(image))
+        oy = ox = 0
+    else:  # the box's view as it is (a strided array compiles once more; no copy)
+        oy, _, ox, _ = within
+        y0, y1, x0, x1 = _nonzero_box(image[within[0] : within[1], within[2] : within[3]])
     if y1 < 0:
         return None
-    return grow_box((int(y0), int(y1) + 1, int(x0), int(x1) + 1), pad, image.shape)
+    box = (int(y0) + oy, int(y1) + 1 + oy, int(x0) + ox, int(x1) + 1 + ox)
+    return grow_box(box, pad, image.shape)
 
 
 @njit(cache=True, nogil=True)

@@ -115,6 +115,7 @@ def objects(
     depth: np.ndarray,
     intrinsics: Intrinsics,
     up: tuple[float, float, float] = CAMERA_UP,
+    box: tuple[int, int, int, int] | None = None,
 ) -> tuple[ObjectInstance, ...]:
     """One :class:`ObjectInstance` per nonzero label, in label order.
 
@@ -129,6 +130,9 @@ def objects(
     up : tuple of 3 floats
         Direction from the support towards the camera side, camera coordinates; defines
         "top". Defaults to ``-z`` (camera looking down at the belt).
+    box : (y0, y1, x0, x1), optional
+        ``nonzero_box(labels, 0)`` (:func:`wastseg.labels.nonzero_box`) when the caller has it
+        (the pipeline's refine stage finds it within its own box); found here when None.
 
     Returns
     -------
@@ -156,7 +160,7 @@ def objects(
         raise ValueError(f"`up` must be a nonzero 3-vector, got {up!r}")
     u = u / np.linalg.norm(u)
     lab = labels if labels.dtype in (np.int32, np.int64) else labels.astype(np.int64)
-    box = nonzero_box(lab, 0)
+    box = nonzero_box(lab, 0) if box is None else box
     if box is None:
         return ()
     y0, x0 = box[0], box[2]

@@ -123,6 +123,7 @@ def _relabel(sp: Superpixels, amb: Ambiguity, inner: np.ndarray, p: Any) -> tupl
 
 def _refine(
     frame: Frame,
+    sp: Superpixels,
     relabeled: np.ndarray,
     edges: np.ndarray,
     inner: np.ndarray,
@@ -131,10 +132,13 @@ def _refine(
     p: Any,
 ) -> tuple[Any, ...]:
     # refine works on the labels' box: the neck support (edges dilated by SUPPORT_RADIUS_PX),
-    # the edge pieces' rim ring (RIM_RING_PX) and depth are needed there only
-    box = nonzero_box(relabeled, max(SUPPORT_RADIUS_PX, RIM_RING_PX))
+    # the edge pieces' rim ring (RIM_RING_PX) and depth are needed there only. The relabeled
+    # image is 0 outside the superpixels' box (bodies and relabel write there only), so only
+    # that box is scanned for it.
+    box = nonzero_box(relabeled, max(SUPPORT_RADIUS_PX, RIM_RING_PX), within=sp.box)
     if box is None:
-        return (refine(relabeled, p),)
+        out = refine(relabeled, p)
+        return out, nonzero_box(out, 0)
     crop = (slice(box[0], box[1]), slice(box[2], box[3]))
     support = neck_support(inner[crop], ambiguous[crop]) if p.split_necks else None
     need_depth = (
@@ -151,11 +155,12 @@ def _refine(
     camera = (k.fx, k.fy, k.cx - box[2], k.cy - box[0])
     height_mm = height[crop] if p.wall_max_offset_mm > 0 and p.wall_lean > 0 else None
     out[crop] = refine(relabeled[crop], p, support, depth_mm, edges[crop], focal, camera, height_mm)
-    return (out,)
+    # the final labels' box (objects crops to it), found within the box refine worked on
+    return out, nonzero_box(out, 0, within=box)
 
 
-def _objects(frame: Frame, labels: np.ndarray) -> tuple[Any, ...]:
-    return (objects(labels, frame.depth, frame.intrinsics),)
+def _objects(frame: Frame, labels: np.ndarray, box: Any) -> tuple[Any, ...]:
+    return (objects(labels, frame.depth, frame.intrinsics, box=box),)
 
 
 #: The pipeline, in execution order.
@@ -200,10 +205,10 @@ STAGES: tuple[Stage, ...] = (
         "refine",
         _refine,
         "refine",
-        ("frame", "relabeled", "depth_edges", "inner_edges", "ambiguous", "height"),
-        ("labels",),
+        ("frame", "sp", "relabeled", "depth_edges", "inner_edges", "ambiguous", "height"),
+        ("labels", "labels_box"),
     ),
-    Stage("objects", _objects, None, ("frame", "labels"), ("objects",)),
+    Stage("objects", _objects, None, ("frame", "labels", "labels_box"), ("objects",)),
 )
 
 STAGE_NAMES: tuple[str, ...] = tuple(s.name for s in STAGES)
