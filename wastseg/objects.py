@@ -386,6 +386,7 @@ def _measure(lab, depth, n, x0, y0, fx, fy, cx, cy, up, band, pct, r2):
     stack_x = np.empty(max(start[n], 1), np.int32)
     best_piece = np.zeros(n, np.int64)
     best_size = np.zeros(n, np.int64)
+    best_box = np.zeros((n, 4), np.int64)  # y0, y1, x0, x1 of the largest piece (end-excl.)
     m = 0
     for y in range(h):
         for x in range(w):
@@ -398,10 +399,14 @@ def _measure(lab, depth, n, x0, y0, fx, fy, cx, cy, up, band, pct, r2):
             stack_x[0] = x
             t = 1
             size = 0
+            ry0, ry1, rx0, rx1 = y, y, x, x
             while t > 0:
                 t -= 1
                 py, px = stack_y[t], stack_x[t]
                 size += 1
+                ry1 = max(ry1, py)  # the seed is the piece's first pixel: no row above it
+                rx0 = min(rx0, px)
+                rx1 = max(rx1, px)
                 for q in range(4):
                     ny = py + (q == 1) - (q == 0)
                     nx = px + (q == 3) - (q == 2)
@@ -415,8 +420,12 @@ def _measure(lab, depth, n, x0, y0, fx, fy, cx, cy, up, band, pct, r2):
             if size > best_size[v - 1]:
                 best_size[v - 1] = size
                 best_piece[v - 1] = m
-    # the pixels of every object's largest top piece, in raster order (the passes below visit
-    # only them, in the order a full raster scan would), with their points
+                best_box[v - 1, 0], best_box[v - 1, 1] = ry0, ry1 + 1
+                best_box[v - 1, 2], best_box[v - 1, 3] = rx0, rx1 + 1
+    # the pixels of every object's largest top piece, object by object and in raster order
+    # within each (scanning only that piece's box); the passes below visit only them, and
+    # every sum and first-minimum is per object, so they see each object's pixels in the
+    # order a full raster scan would
     ns = 0
     for j in range(n):
         ns += best_size[j]
@@ -425,15 +434,18 @@ def _measure(lab, depth, n, x0, y0, fx, fy, cx, cy, up, band, pct, r2):
     sel_j = np.empty(ns, np.int64)
     sp = np.empty((ns, 3))
     e = 0
-    for y in range(h):
-        for x in range(w):
-            v = lab[y, x]
-            if v != 0 and piece[y, x] != 0 and piece[y, x] == best_piece[v - 1]:
-                sel_y[e], sel_x[e], sel_j[e] = y, x, v - 1
-                z = np.float64(depth[y, x])
-                sp[e, 0], sp[e, 1] = _point(x, y, z, x0, y0, fx, fy, cx, cy)
-                sp[e, 2] = z
-                e += 1
+    for j in range(n):
+        b = best_piece[j]
+        if b == 0:
+            continue
+        for y in range(best_box[j, 0], best_box[j, 1]):
+            for x in range(best_box[j, 2], best_box[j, 3]):
+                if piece[y, x] == b:  # a piece holds one label's pixels only
+                    sel_y[e], sel_x[e], sel_j[e] = y, x, j
+                    z = np.float64(depth[y, x])
+                    sp[e, 0], sp[e, 1] = _point(x, y, z, x0, y0, fx, fy, cx, cy)
+                    sp[e, 2] = z
+                    e += 1
     # grasp: the top-piece point nearest the top piece's centroid
     tsum = np.zeros((n, 3))
     for e in range(ns):
