@@ -367,9 +367,10 @@ def _measure(lab, depth, n, x0, y0, fx, fy, cx, cy, up, band, pct, r2):
             q = min(count[j] - 1, int(round(count[j] * pct)))
             # the q-th smallest: a selection, not a sort (the same value, in linear time)
             top[j] = np.partition(hs[start[j] : start[j + 1]], q)[q] - band
-    # top pixels (valid depth, height >= the object's top; 2: NaN depth, which may start a
-    # piece but not join one), then the largest 4-connected piece of each object's top pixels
-    is_top = np.zeros((h, w), np.uint8)
+    # top pixels, marked in the piece image itself (-1: valid depth, height >= the object's
+    # top; -2: NaN depth, which may start a piece but not join one), then the largest
+    # 4-connected piece of each object's top pixels (piece ids > 0 overwrite the marks)
+    piece = np.zeros((h, w), np.int32)
     for y in range(h):
         for x in range(w):
             v = lab[y, x]
@@ -380,8 +381,10 @@ def _measure(lab, depth, n, x0, y0, fx, fy, cx, cy, up, band, pct, r2):
                 continue
             p0, p1 = _point(x, y, z, x0, y0, fx, fy, cx, cy)
             hgt = p0 * u0 + p1 * u1 + z * u2
-            is_top[y, x] = 1 if hgt >= top[v - 1] else (2 if np.isnan(hgt) else 0)
-    piece = np.zeros((h, w), np.int32)
+            if hgt >= top[v - 1]:
+                piece[y, x] = -1
+            elif np.isnan(hgt):
+                piece[y, x] = -2
     stack_y = np.empty(max(start[n], 1), np.int32)  # rows and columns apart: no divisions
     stack_x = np.empty(max(start[n], 1), np.int32)
     best_piece = np.zeros(n, np.int64)
@@ -391,7 +394,7 @@ def _measure(lab, depth, n, x0, y0, fx, fy, cx, cy, up, band, pct, r2):
     for y in range(h):
         for x in range(w):
             v = lab[y, x]
-            if is_top[y, x] == 0 or piece[y, x] != 0:
+            if piece[y, x] >= 0:  # not a top pixel, or in a piece already
                 continue
             m += 1
             piece[y, x] = m
@@ -410,9 +413,9 @@ def _measure(lab, depth, n, x0, y0, fx, fy, cx, cy, up, band, pct, r2):
                 for q in range(4):
                     ny = py + (q == 1) - (q == 0)
                     nx = px + (q == 3) - (q == 2)
-                    if ny < 0 or ny >= h or nx < 0 or nx >= w or piece[ny, nx] != 0:
+                    if ny < 0 or ny >= h or nx < 0 or nx >= w or piece[ny, nx] != -1:
                         continue
-                    if lab[ny, nx] == v and is_top[ny, nx] == 1:
+                    if lab[ny, nx] == v:
                         piece[ny, nx] = m
                         stack_y[t] = ny
                         stack_x[t] = nx
