@@ -202,7 +202,7 @@ def objects(
         i = int(j) + 1
         bx0, by0, bx1, by1 = (int(v) for v in box[j])
         bbox = (bx0 + x0, by0 + y0, bx1 + x0, by1 + y0)
-        contour = _contour(lc[by0:by1, bx0:bx1] == i) + np.array([bbox[0], bbox[1]], np.int32)
+        contour = _contour(lc[by0:by1, bx0:bx1] == i, bbox[0], bbox[1])
         if count[j] == 0:
             obb = OrientedBox(nan3.copy(), np.full((3, 3), np.nan), nan3.copy())
             out.append(
@@ -502,8 +502,12 @@ def _normals_from_moments(
     return out
 
 
-def _contour(mask: np.ndarray) -> np.ndarray:
-    found, _ = cv2.findContours(mask.view(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+def _contour(mask: np.ndarray, ox: int, oy: int) -> np.ndarray:
+    """The outer contour of ``mask``'s largest piece, (x, y) pixels shifted by ``(ox, oy)``
+    (OpenCV adds the offset; the integer areas that pick the piece do not change)."""
+    found, _ = cv2.findContours(
+        mask.view(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE, offset=(ox, oy)
+    )
     if not found:
         return np.zeros((0, 2), np.int32)
     best = max(found, key=lambda c: (cv2.contourArea(c), len(c)))
