@@ -79,7 +79,7 @@ def split_edge_pieces(
     labels = np.asarray(labels)
     check_shapes(labels=labels, edges=edges, depth_mm=depth_mm)
     out = labels.astype(np.int32, copy=True)
-    if p.edge_piece_max_px <= 0 or not out.any():
+    if p.edge_piece_max_px <= 0:  # (all 0: the kernel floods no piece and changes nothing)
         return out
     _pieces_kernel(
         out,
