@@ -879,3 +879,38 @@ def test_expand_and_shrink_match_its_parts_and_numpy(seed) -> None:
             assert got[7] == area[region].sum()
             np.testing.assert_array_equal(got[8], np.flatnonzero(initial) + 1)
             np.testing.assert_array_equal(got[9], np.flatnonzero(region) + 1)
+
+
+@pytest.mark.parametrize("seed", range(30))
+def test_flood_pieces_equals_per_label_4_connected_labelling(seed) -> None:
+    from scipy import ndimage
+
+    from wastseg.labels import flood_pieces, largest_pieces
+
+    rng = np.random.default_rng(seed)
+    h, w = (int(v) for v in rng.integers(1, 25, 2))
+    labels = rng.integers(0, 1 + seed % 4, (h, w)).astype(np.int32)
+    blocked = rng.random((h, w)) < 0.2 * (seed % 3)
+    use = bool(seed % 2)
+    piece, size, owner, firsts = flood_pieces(labels, blocked, use)
+    want = np.zeros((h, w), np.int64)
+    pieces = []  # (first flat index, mask, label)
+    four = ndimage.generate_binary_structure(2, 1)
+    for v in np.unique(labels[labels > 0]):
+        comp, k = ndimage.label((labels == v) & ~(blocked & use), four)
+        for c in range(1, k + 1):
+            m = comp == c
+            pieces.append((int(np.flatnonzero(m.ravel())[0]), m, int(v)))
+    pieces.sort(key=lambda t: t[0])
+    for i, (_, m, _) in enumerate(pieces, 1):
+        want[m] = i
+    np.testing.assert_array_equal(piece, want)
+    assert size.tolist() == [0] + [int(m.sum()) for _, m, _ in pieces]
+    assert owner.tolist() == [0] + [v for _, _, v in pieces]
+    assert firsts.tolist() == [0] + [f for f, _, _ in pieces]
+    if len(pieces):
+        main = largest_pieces(size, owner)
+        for v in range(1, owner.max() + 1):
+            mine = [i for i, (_, _, u) in enumerate(pieces, 1) if u == v]
+            best = max(mine, key=lambda i: (size[i], -i)) if mine else 0
+            assert main[v] == best

@@ -310,8 +310,9 @@ def flood_pieces(labels, blocked, use_blocked):
     size, its label and the flat index of its first pixel (int64 arrays of length n + 1).
     """
     h, w = labels.shape
-    piece = np.zeros((h, w), np.int32)  # int32 pieces and a flat int32 stack: half the memory
-    stack = np.empty(h * w, np.int32)
+    piece = np.zeros((h, w), np.int32)  # int32 pieces and int32 stacks: half the memory
+    stack_y = np.empty(h * w, np.int32)  # rows and columns apart: no division per pixel
+    stack_x = np.empty(h * w, np.int32)
     dy = (-1, 1, 0, 0)
     dx = (0, 0, -1, 1)
     sizes = [0]
@@ -325,12 +326,13 @@ def flood_pieces(labels, blocked, use_blocked):
                 continue
             n += 1
             piece[y, x] = n
-            stack[0] = y * w + x
+            stack_y[0] = y
+            stack_x[0] = x
             top = 1
             count = 0
             while top > 0:
                 top -= 1
-                py, px = divmod(stack[top], w)
+                py, px = stack_y[top], stack_x[top]
                 count += 1
                 for q in range(4):
                     ny = py + dy[q]
@@ -340,7 +342,8 @@ def flood_pieces(labels, blocked, use_blocked):
                         and labels[ny, nx] == v and not (use_blocked and blocked[ny, nx])
                     ):  # fmt: skip
                         piece[ny, nx] = n
-                        stack[top] = ny * w + nx
+                        stack_y[top] = ny
+                        stack_x[top] = nx
                         top += 1
             sizes.append(count)
             owner.append(v)
