@@ -17,7 +17,7 @@ from wastseg.background._foreground import (
     _rehysteresis,
     _zones,
 )
-from wastseg.labels import label_stats
+from wastseg.labels import apply_lut, label_stats
 from wastseg.superpixels import LAB8_TO_LAB, _feature_crop, _seeds, _symmetric_csr, _unique_codes
 
 
@@ -709,7 +709,7 @@ def test_apply_lut_is_fancy_indexing_in_place() -> None:
     labels = rng.integers(0, 40, (37, 53)).astype(np.int32)
     lut = rng.integers(0, 40, 40).astype(np.int32)
     want = lut[labels]
-    got = surfaces._apply_lut(labels, lut)
+    got = apply_lut(labels, lut)
     assert got is labels and got.dtype == want.dtype
     np.testing.assert_array_equal(got, want)
 

@@ -285,6 +285,17 @@ def _first_seen(flat, rank):
     return out
 
 
+@njit(cache=True, nogil=True)
+def apply_lut(labels, lut):
+    """``labels[...] = lut[labels]`` in place, without a temporary image or index conversion
+    (``np.take`` or fancy indexing cost about twice as much); returns ``labels``."""
+    h, w = labels.shape
+    for y in range(h):
+        for x in range(w):
+            labels[y, x] = lut[labels[y, x]]
+    return labels
+
+
 def check_shapes(**arrays: object) -> None:
     """Raise ``ValueError`` naming every array and its shape unless all have one shape.
 

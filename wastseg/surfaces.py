@@ -45,7 +45,7 @@ import cv2
 import numpy as np
 from numba import njit
 
-from wastseg.labels import Joins, check_shapes
+from wastseg.labels import Joins, apply_lut, check_shapes
 from wastseg.params import RefineParams
 
 #: Shortest common boundary (4-adjacent pixel pairs) that is looked at.
@@ -126,7 +126,7 @@ def merge_surfaces(
         joins.join(u, v)
     if joins.joined().size == 0:
         return out
-    return _apply_lut(out, joins.lut())
+    return apply_lut(out, joins.lut())
 
 
 def _boundary_pairs(
@@ -168,16 +168,6 @@ def _count_pairs(labels):
             if y + 1 < h and labels[y + 1, x] != a and labels[y + 1, x] != 0:
                 m_v += 1
     return m_h, m_v
-
-
-@njit(cache=True, nogil=True)
-def _apply_lut(labels, lut):
-    """``lut[labels]``, written into ``labels`` (no index conversion, no new image)."""
-    h, w = labels.shape
-    for y in range(h):
-        for x in range(w):
-            labels[y, x] = lut[labels[y, x]]
-    return labels
 
 
 @njit(cache=True, nogil=True)

@@ -51,7 +51,7 @@ from wastseg.background._gmm import GmmModel
 from wastseg.background._notches import fill_notches
 from wastseg.background._plane import PlaneModel, fit_plane
 from wastseg.errors import BackgroundError
-from wastseg.labels import grow_box, padded_box
+from wastseg.labels import apply_lut, grow_box, padded_box
 from wastseg.params import BackgroundParams
 from wastseg.types import MM_PER_M, Frame
 
@@ -1069,7 +1069,7 @@ def _label(
         return lab, n_keep, tight
     lut = np.zeros(n, np.int32)
     lut[keep] = np.arange(1, n_keep + 1, dtype=np.int32)
-    _relabel_inplace(lab, lut)
+    apply_lut(lab, lut)
     return lab, n_keep, tight
 
 
@@ -1117,14 +1117,3 @@ def _raised(lab, height, small, area, raised_mm):
         if small[j] and fill[j] > start[j]:
             out[j] = np.median(vals[start[j] : fill[j]]) >= raised_mm
     return out
-
-
-@njit(cache=True, nogil=True)
-def _relabel_inplace(lab, lut):
-    """``lab[...] = lut[lab]`` without a temporary (``np.take`` costs twice as much)."""
-    h, w = lab.shape
-    for y in range(h):
-        for x in range(w):
-            v = lab[y, x]
-            if v != 0:
-                lab[y, x] = lut[v]
