@@ -113,11 +113,9 @@ def fill_notches(
     out = labels
     h, w = labels.shape
     if tight is None:
-        a0, a1, b0, b1 = (0, h, 0, w) if within is None else within
-        t = nonzero_box(labels[a0:a1, b0:b1], 0)
-        if t is None:
+        tight = nonzero_box(labels, 0, within=within)
+        if tight is None:
             return labels
-        tight = (t[0] + a0, t[1] + a0, t[2] + b0, t[3] + b0)
     box = grow_box(tight, REACH_PX + 1, (h, w))
     # Regions are found in the blobs' box grown by REACH_PX + 1; one that reaches its edge
     # (where that is not the image's edge) reaches too far and is left alone.
