@@ -8,7 +8,7 @@ from scipy import ndimage as ndi
 
 from wastseg.ambiguous import ambiguous_regions
 from wastseg.params import AmbiguousParams, RefineParams, RelabelParams, SlicParams
-from wastseg.relabel import consecutive, refine, relabel
+from wastseg.relabel import _body_spreads, consecutive, refine, relabel
 from wastseg.superpixels import superpixels
 
 H, W = 60, 100
@@ -227,6 +227,72 @@ def test_a_thin_depth_off_band_is_a_rim_not_an_object() -> None:
     amb2 = _made_ambiguous(sp, amb, band)
     p = RelabelParams(new_body_step_mm=10.0, new_body_px=50)
     assert relabel(sp, amb2, p, inner_edges=np.zeros((H, W), bool)).max() == 1
+
+
+def _stone_in_plank(noise: float, stone_rgb: tuple[int, int, int]):  # noqa: ANN202
+    """A plank of one grey (pixel noise ``noise``) with a stone of colour ``stone_rgb`` at the
+    plank's own height (no depth cue); the superpixels round the stone made ambiguous."""
+    rng = np.random.default_rng(0)
+    rgb = np.clip(120 + rng.normal(0, noise, (H, W, 3)), 0, 255).astype(np.uint8)
+    rgb[18:42, 66:90] = stone_rgb
+    depth = np.full((H, W), 1.12, np.float32)
+    local = np.zeros((H, W), np.int32)
+    local[5:55, 5:95] = 1
+    sp = superpixels(rgb, depth, local, SlicParams(px_per_superpixel=40))
+    amb = ambiguous_regions(sp, np.zeros((H, W), bool), AmbiguousParams())
+    assert amb.n_bodies == 1
+    x, y = sp.xy[:, 0], sp.xy[:, 1]
+    around = (x > 58) & (y > 10) & (y < 50)  # the stone and a ring of plank
+    return sp, _made_ambiguous(sp, amb, around)
+
+
+def test_a_piece_unlike_its_body_in_colour_becomes_an_object() -> None:
+    # a stone wedged beside a brick of its own height: depth sees one surface, colour two
+    sp, amb = _stone_in_plank(3.0, (70, 80, 150))
+    none = np.zeros((H, W), bool)
+    p = RelabelParams(new_body_step_mm=0.0)  # the colour test alone
+    on = relabel(sp, amb, p, inner_edges=none)
+    assert on.max() == 2 and (on[22:38, 70:86] == 2).all()  # the stone's core, whole
+    assert (on[18:42, 66:90] == 2).mean() > 0.9
+    plank = (sp.labels > 0) & (on != 2)
+    assert np.all(on[plank] == 1)
+    assert (on == 2).sum() < 1.25 * 24 * 24  # its blurred rim at most; the plank ring is not
+    off = relabel(sp, amb, dataclasses.replace(p, new_body_lab=0.0), inner_edges=none)
+    assert off.max() == 1
+    far = relabel(sp, amb, dataclasses.replace(p, new_body_lab=90.0), inner_edges=none)
+    assert far.max() == 1  # the stone is ~60 LAB from the plank, not 90
+
+
+def test_a_textured_body_keeps_its_own_colours() -> None:
+    # a grained or printed surface (colour blobs ~6 px across): its pixels stray from their
+    # superpixels' means by more than new_body_lab; the spread bound keeps them in the body
+    rng = np.random.default_rng(0)
+    blobs = np.stack([ndi.gaussian_filter(rng.normal(0, 1, (H, W)), 3.0) for _ in range(3)], -1)
+    rgb = np.clip(120 + 30 * blobs / blobs.std(), 0, 255).astype(np.uint8)
+    depth = np.full((H, W), 1.12, np.float32)
+    local = np.zeros((H, W), np.int32)
+    local[5:55, 5:95] = 1
+    sp = superpixels(rgb, depth, local, SlicParams(px_per_superpixel=40))
+    amb = ambiguous_regions(sp, np.zeros((H, W), bool), AmbiguousParams())
+    assert amb.n_bodies == 1
+    amb = _made_ambiguous(sp, amb, (sp.xy[:, 0] > 58) & (sp.xy[:, 1] > 10) & (sp.xy[:, 1] < 50))
+    none = np.zeros((H, W), bool)
+    p = RelabelParams(new_body_step_mm=0.0)
+    assert relabel(sp, amb, p, inner_edges=none).max() == 1
+    ungated = relabel(sp, amb, dataclasses.replace(p, new_body_lab_spread=0.0), inner_edges=none)
+    assert ungated.max() > 1  # without the spread bound its own pattern is cut out
+
+
+def test_body_spreads_equal_numpy() -> None:
+    rng = np.random.default_rng(3)
+    bodies = rng.integers(0, 4, (20, 30)).astype(np.int32)
+    bodies[bodies == 2] = 0  # body 2 has no pixel
+    lab = rng.normal(50, 20, (20, 30, 3)).astype(np.float32)
+    got = _body_spreads(bodies, lab, 3)
+    assert got[0] == 0 and got[2] == 0
+    for b in (1, 3):
+        v = lab[bodies == b].astype(np.float64)
+        assert got[b] == pytest.approx(np.sqrt(v.var(axis=0).sum()), rel=1e-9)
 
 
 @pytest.mark.parametrize("seed", range(6))

@@ -475,6 +475,24 @@ class RelabelParams(StageParams):
         help="ambiguous pieces this far in depth from the body they would join become objects "
         "(0 = off)",
     )
+    new_body_lab: float = param(
+        12.0,
+        min=0.0,
+        max=100.0,
+        step=0.5,
+        unit="LAB",
+        help="ambiguous pieces this far in colour from the body they would join (and beyond its "
+        "own spread) become objects (0 = off)",
+    )
+    new_body_lab_spread: float = param(
+        2.0,
+        min=0.0,
+        max=10.0,
+        step=0.1,
+        unit="sigma",
+        help="colour test: also more than this many times the body's own colour spread (a "
+        "textured body keeps its patterns)",
+    )
 
 
 @dataclass(frozen=True)
@@ -817,6 +835,7 @@ PAPER_PRESET: Final[dict[str, Any]] = {
     "relabel.w_depth": 3.0,
     "relabel.new_body_px": 0,
     "relabel.new_body_step_mm": 0.0,
+    "relabel.new_body_lab": 0.0,
     "refine.keep_piece_px": 0,
     "refine.merge_surfaces": False,
     "refine.wall_max_offset_mm": 0.0,

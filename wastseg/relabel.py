@@ -60,7 +60,10 @@ def relabel(
         an object the ambiguous regions swallowed whole (a stone wedged between two bricks)
         is kept. With ``p.new_body_step_mm > 0`` too, a compact piece of at least
         ``new_body_px`` ambiguous pixels whose depth is that far from the superpixel each was
-        given to becomes an object of its own (a stone under a plank, seen beside it).
+        given to becomes an object of its own (a stone under a plank, seen beside it); with
+        ``p.new_body_lab > 0``, so do the pixels whose colour is that far from it and more
+        than ``p.new_body_lab_spread`` times its body's own colour spread (a stone wedged
+        beside a brick of its height), pooled with the depth-off ones.
 
     Returns
     -------
@@ -135,10 +138,77 @@ def relabel(
     if inner_edges is not None and p.new_body_px > 0:
         edges = np.asarray(inner_edges, bool)[crop]
         _new_bodies(out, amb.ambiguous[crop], edges, amb.bodies[crop], amb.n_bodies, p)
-    if p.new_body_step_mm > 0 and p.new_body_px > 0:
-        off = _plane_residual(sp, crop, nearest, ys, xs, dep) > p.new_body_step_mm
-        _depth_bodies(out, ys[off], xs[off], p.new_body_px)
+    if p.new_body_px > 0 and (p.new_body_step_mm > 0 or p.new_body_lab > 0):
+        off = np.zeros(ys.shape[0], np.bool_)
+        if p.new_body_step_mm > 0:
+            off |= _plane_residual(sp, crop, nearest, ys, xs, dep) > p.new_body_step_mm
+        if p.new_body_lab > 0:
+            off |= _colour_off(sp, amb, crop, nearest, lab, p)
+        _off_bodies(out, ys[off], xs[off], p.new_body_px)
     return labels
+
+
+def _colour_off(
+    sp: Superpixels,
+    amb: Ambiguity,
+    crop: tuple[slice, slice],
+    nearest: np.ndarray,
+    lab: np.ndarray,
+    p: RelabelParams,
+) -> np.ndarray:
+    """Which ambiguous pixels (LAB ``lab``, given to superpixel rows ``nearest``) are unlike
+    the body they were given in colour: their LAB distance to the superpixel's mean exceeds
+    both ``p.new_body_lab`` and ``p.new_body_lab_spread`` times the body's colour spread
+    (:func:`_body_spreads`). Dust leaves a stone, a brick or a plank one muted colour, so a
+    pixel far from its body's is another object's; a printed or grained surface spreads its
+    own colours, and the second bound keeps its patterns in it."""
+    spread = _body_spreads(amb.bodies[crop], sp.pixel_lab, np.int64(amb.n_bodies))
+    limit = np.maximum(p.new_body_lab, p.new_body_lab_spread * spread[amb.sp_body[nearest]])
+    return _lab_distances(lab, sp.lab, nearest) > limit
+
+
+@njit(cache=True, nogil=True)
+def _body_spreads(bodies, pixel_lab, n_bodies):
+    """Per body label (row 0 unused; float64): the RMS LAB distance of its pixels from their
+    mean, ``sqrt`` of the three channels' variances summed; 0 for a body with no pixel."""
+    m = np.zeros((n_bodies + 1, 7))
+    h, w = bodies.shape
+    for y in range(h):
+        for x in range(w):
+            b = bodies[y, x]
+            if b == 0:
+                continue
+            m[b, 0] += 1.0
+            for c in range(3):
+                v = np.float64(pixel_lab[y, x, c])
+                m[b, 1 + c] += v
+                m[b, 4 + c] += v * v
+    out = np.zeros(n_bodies + 1)
+    for b in range(1, n_bodies + 1):
+        n = m[b, 0]
+        if n == 0:
+            continue
+        var = 0.0
+        for c in range(3):
+            mean = m[b, 1 + c] / n
+            var += m[b, 4 + c] / n - mean * mean
+        out[b] = np.sqrt(max(var, 0.0))
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _lab_distances(lab, sp_lab, rows):
+    """Euclidean distance (float64) of each pixel's ``lab`` to the mean of superpixel row
+    ``rows[i]``."""
+    out = np.empty(lab.shape[0], np.float64)
+    for i in range(lab.shape[0]):
+        k = rows[i]
+        d = 0.0
+        for c in range(3):
+            t = np.float64(lab[i, c]) - np.float64(sp_lab[k, c])
+            d += t * t
+        out[i] = np.sqrt(d)
+    return out
 
 
 def _plane_residual(
@@ -219,17 +289,18 @@ def _plane_moments(spl, depth, used):
     return m
 
 
-#: A depth-off piece thinner than this (area / outline pixels; a band of width w gives ~w / 2)
-#: is the smeared step along an object's rim, not an object.
+#: A depth- or colour-off piece thinner than this (area / outline pixels; a band of width w
+#: gives ~w / 2) is the smeared step along an object's rim, not an object.
 MIN_PIECE_THICKNESS = 2.5
 
 
-def _depth_bodies(out: np.ndarray, ys: np.ndarray, xs: np.ndarray, min_px: int) -> None:
-    """Compact pieces of ambiguous pixels that no candidate body matches in depth become objects
-    of their own (in place).
+def _off_bodies(out: np.ndarray, ys: np.ndarray, xs: np.ndarray, min_px: int) -> None:
+    """Compact pieces of ambiguous pixels unlike the body they were given become objects of
+    their own (in place).
 
     ``ys, xs`` are the ambiguous pixels whose depth differs by more than ``new_body_step_mm``
-    from the superpixel they were given to (:func:`_plane_residual`). The mask of them is
+    from the superpixel they were given to (:func:`_plane_residual`), or whose colour does
+    (:func:`_colour_off`). The mask of them is
     opened (3 x 3 cross, pixel noise), split into 4-connected pieces, and a piece of at least
     ``min_px`` pixels that is not a thin band (:data:`MIN_PIECE_THICKNESS`) gets a new label
     above every label in ``out``, in raster order of the pieces.
