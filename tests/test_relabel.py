@@ -288,11 +288,13 @@ def test_body_spreads_equal_numpy() -> None:
     bodies = rng.integers(0, 4, (20, 30)).astype(np.int32)
     bodies[bodies == 2] = 0  # body 2 has no pixel
     lab = rng.normal(50, 20, (20, 30, 3)).astype(np.float32)
-    got = _body_spreads(bodies, lab, 3)
+    got = _body_spreads(bodies, lab, np.ones(4, bool))
     assert got[0] == 0 and got[2] == 0
     for b in (1, 3):
         v = lab[bodies == b].astype(np.float64)
         assert got[b] == pytest.approx(np.sqrt(v.var(axis=0).sum()), rel=1e-9)
+    some = _body_spreads(bodies, lab, np.array([False, False, False, True]))
+    assert some[1] == 0 and some[3] == got[3]  # only the bodies asked for
 
 
 @pytest.mark.parametrize("seed", range(6))

@@ -162,21 +162,29 @@ def _colour_off(
     (:func:`_body_spreads`). Dust leaves a stone, a brick or a plank one muted colour, so a
     pixel far from its body's is another object's; a printed or grained surface spreads its
     own colours, and the second bound keeps its patterns in it."""
-    spread = _body_spreads(amb.bodies[crop], sp.pixel_lab, np.int64(amb.n_bodies))
-    limit = np.maximum(p.new_body_lab, p.new_body_lab_spread * spread[amb.sp_body[nearest]])
-    return _lab_distances(lab, sp.lab, nearest) > limit
+    dist = _lab_distances(lab, sp.lab, nearest)
+    off = dist > p.new_body_lab
+    if p.new_body_lab_spread <= 0 or not off.any():
+        return off
+    body = amb.sp_body[nearest]
+    need = np.zeros(amb.n_bodies + 1, np.bool_)  # only the bodies of pixels past the first bound
+    need[body[off]] = True
+    spread = _body_spreads(amb.bodies[crop], sp.pixel_lab, need)
+    return off & (dist > p.new_body_lab_spread * spread[body])
 
 
 @njit(cache=True, nogil=True)
-def _body_spreads(bodies, pixel_lab, n_bodies):
+def _body_spreads(bodies, pixel_lab, need):
     """Per body label (row 0 unused; float64): the RMS LAB distance of its pixels from their
-    mean, ``sqrt`` of the three channels' variances summed; 0 for a body with no pixel."""
+    mean, ``sqrt`` of the three channels' variances summed, for the labels ``need`` marks (a
+    bool per label, row 0 included); 0 for the others and for a body with no pixel."""
+    n_bodies = need.shape[0] - 1
     m = np.zeros((n_bodies + 1, 7))
     h, w = bodies.shape
     for y in range(h):
         for x in range(w):
             b = bodies[y, x]
-            if b == 0:
+            if b == 0 or not need[b]:
                 continue
             m[b, 0] += 1.0
             for c in range(3):
