@@ -16,7 +16,15 @@ from wastseg import pipeline
 from wastseg.params import Params, RefineParams
 from wastseg.relabel import refine
 from wastseg.types import Frame, Intrinsics
-from wastseg.walls import LOW_REACH, MIN_SPREAD, _far_count, _nearest, _spread, merge_walls
+from wastseg.walls import (
+    LOW_REACH,
+    MIN_DEPTH_SHARE,
+    MIN_SPREAD,
+    _far_count,
+    _nearest,
+    _spread,
+    merge_walls,
+)
 
 H, W = 60, 200
 FX = 575.0
@@ -95,6 +103,19 @@ def test_a_side_without_depth_is_not_looked_at() -> None:
     labels, depth, cols = _box()
     depth[15:45, cols] = 0.0
     assert np.array_equal(merge_walls(labels, depth, CAMERA, P), labels)
+
+
+def test_a_side_mostly_without_depth_is_not_judged_by_its_rim() -> None:
+    # a dark stone beside the top: depth only on its column next to the edge, which lies on it
+    labels, depth, cols = _box()
+    dark = depth.copy()
+    dark[15:45, cols.start : cols.stop - 1] = 0.0
+    assert (dark[15:45, cols] > 0).mean() < MIN_DEPTH_SHARE
+    assert np.array_equal(merge_walls(labels, dark, CAMERA, P), labels)
+    patchy = depth.copy()
+    patchy[15:45, cols.start : cols.start + 2] = 0.0  # a third without depth still decides
+    assert (patchy[15:45, cols] > 0).mean() >= MIN_DEPTH_SHARE
+    assert np.array_equal(merge_walls(labels, patchy, CAMERA, P), (labels > 0).astype(np.int32))
 
 
 def _leaning_box(lean: float = 0.15, lowest_mm: float = 0.0):

@@ -63,6 +63,9 @@ BAND_PX: Final = 2
 SHARE: Final = 0.9
 #: Fewest side pixels with depth, and fewest band pixels with depth, for a decision.
 MIN_POINTS: Final = 3
+#: Least share of a side's pixels with depth for a decision: the points of a segment mostly
+#: without depth (a dark or wet stone beside a brick) are its rim's, which lie on the edge.
+MIN_DEPTH_SHARE: Final = 0.5
 #: Leaning sides: the lowest tenth of a side's heights lies below this share of its edge's.
 LOW_REACH: Final = 0.35
 #: Leaning sides: the interquartile range of a side's heights, as a share of its edge's.
@@ -136,7 +139,7 @@ def merge_walls(
         own, band, points, edge = _side_and_band(
             out[y0:y1, x0:x1], z[y0:y1, x0:x1], s, t, BAND_PX, fx, fy, cx - x0, cy - y0
         )
-        if len(points) < MIN_POINTS or len(edge) < MIN_POINTS:
+        if len(points) < max(MIN_POINTS, MIN_DEPTH_SHARE * area[s]) or len(edge) < MIN_POINTS:
             continue
         if _far_count(points, edge, p.wall_max_offset_mm) > (1.0 - SHARE) * len(points):
             if lean <= 0 or not _leans(own, band, height_mm[y0:y1, x0:x1], points, edge, p):
