@@ -229,12 +229,9 @@ def test_a_thin_depth_off_band_is_a_rim_not_an_object() -> None:
     assert relabel(sp, amb2, p, inner_edges=np.zeros((H, W), bool)).max() == 1
 
 
-def _stone_in_plank(noise: float, stone_rgb: tuple[int, int, int]):  # noqa: ANN202
-    """A plank of one grey (pixel noise ``noise``) with a stone of colour ``stone_rgb`` at the
-    plank's own height (no depth cue); the superpixels round the stone made ambiguous."""
-    rng = np.random.default_rng(0)
-    rgb = np.clip(120 + rng.normal(0, noise, (H, W, 3)), 0, 255).astype(np.uint8)
-    rgb[18:42, 66:90] = stone_rgb
+def _flat_plank(rgb: np.ndarray):  # noqa: ANN202
+    """One flat plank of colours ``rgb`` (no depth cue anywhere), one body, with the
+    superpixels of its right part (x > 58, 10 < y < 50) made ambiguous."""
     depth = np.full((H, W), 1.12, np.float32)
     local = np.zeros((H, W), np.int32)
     local[5:55, 5:95] = 1
@@ -242,8 +239,16 @@ def _stone_in_plank(noise: float, stone_rgb: tuple[int, int, int]):  # noqa: ANN
     amb = ambiguous_regions(sp, np.zeros((H, W), bool), AmbiguousParams())
     assert amb.n_bodies == 1
     x, y = sp.xy[:, 0], sp.xy[:, 1]
-    around = (x > 58) & (y > 10) & (y < 50)  # the stone and a ring of plank
-    return sp, _made_ambiguous(sp, amb, around)
+    return sp, _made_ambiguous(sp, amb, (x > 58) & (y > 10) & (y < 50))
+
+
+def _stone_in_plank(noise: float, stone_rgb: tuple[int, int, int]):  # noqa: ANN202
+    """A plank of one grey (pixel noise ``noise``) with a stone of colour ``stone_rgb`` at the
+    plank's own height; the stone and a ring of plank round it ambiguous."""
+    rng = np.random.default_rng(0)
+    rgb = np.clip(120 + rng.normal(0, noise, (H, W, 3)), 0, 255).astype(np.uint8)
+    rgb[18:42, 66:90] = stone_rgb
+    return _flat_plank(rgb)
 
 
 def test_a_piece_unlike_its_body_in_colour_becomes_an_object() -> None:
@@ -268,14 +273,7 @@ def test_a_textured_body_keeps_its_own_colours() -> None:
     # superpixels' means by more than new_body_lab; the spread bound keeps them in the body
     rng = np.random.default_rng(0)
     blobs = np.stack([ndi.gaussian_filter(rng.normal(0, 1, (H, W)), 3.0) for _ in range(3)], -1)
-    rgb = np.clip(120 + 30 * blobs / blobs.std(), 0, 255).astype(np.uint8)
-    depth = np.full((H, W), 1.12, np.float32)
-    local = np.zeros((H, W), np.int32)
-    local[5:55, 5:95] = 1
-    sp = superpixels(rgb, depth, local, SlicParams(px_per_superpixel=40))
-    amb = ambiguous_regions(sp, np.zeros((H, W), bool), AmbiguousParams())
-    assert amb.n_bodies == 1
-    amb = _made_ambiguous(sp, amb, (sp.xy[:, 0] > 58) & (sp.xy[:, 1] > 10) & (sp.xy[:, 1] < 50))
+    sp, amb = _flat_plank(np.clip(120 + 30 * blobs / blobs.std(), 0, 255).astype(np.uint8))
     none = np.zeros((H, W), bool)
     p = RelabelParams(new_body_step_mm=0.0)
     assert relabel(sp, amb, p, inner_edges=none).max() == 1
