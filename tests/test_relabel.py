@@ -8,7 +8,7 @@ from scipy import ndimage as ndi
 
 from wastseg.ambiguous import ambiguous_regions
 from wastseg.params import AmbiguousParams, RefineParams, RelabelParams, SlicParams
-from wastseg.relabel import _body_spreads, consecutive, refine, relabel
+from wastseg.relabel import SPREAD_STRIDE, _body_spreads, consecutive, refine, relabel
 from wastseg.superpixels import superpixels
 
 H, W = 60, 100
@@ -288,8 +288,9 @@ def test_body_spreads_equal_numpy() -> None:
     lab = rng.normal(50, 20, (20, 30, 3)).astype(np.float32)
     got = _body_spreads(bodies, lab, np.ones(4, bool))
     assert got[0] == 0 and got[2] == 0
+    k = SPREAD_STRIDE
     for b in (1, 3):
-        v = lab[bodies == b].astype(np.float64)
+        v = lab[::k, ::k][bodies[::k, ::k] == b].astype(np.float64)
         assert got[b] == pytest.approx(np.sqrt(v.var(axis=0).sum()), rel=1e-9)
     some = _body_spreads(bodies, lab, np.array([False, False, False, True]))
     assert some[1] == 0 and some[3] == got[3]  # only the bodies asked for

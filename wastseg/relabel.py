@@ -21,6 +21,8 @@ and makes labels consecutive.
 
 from __future__ import annotations
 
+from typing import Final
+
 import cv2
 import numpy as np
 from numba import njit
@@ -173,16 +175,22 @@ def _colour_off(
     return off & (dist > p.new_body_lab_spread * spread[body])
 
 
+#: The colour test samples a body's colours on every this-many-th row and column (a spread
+#: is a statistic of thousands of pixels; the full scan cost 0.2 ms a frame).
+SPREAD_STRIDE: Final = 2
+
+
 @njit(cache=True, nogil=True)
 def _body_spreads(bodies, pixel_lab, need):
     """Per body label (row 0 unused; float64): the RMS LAB distance of its pixels from their
-    mean, ``sqrt`` of the three channels' variances summed, for the labels ``need`` marks (a
-    bool per label, row 0 included); 0 for the others and for a body with no pixel."""
+    mean, ``sqrt`` of the three channels' variances summed, over the pixels on every
+    :data:`SPREAD_STRIDE`-th row and column, for the labels ``need`` marks (a bool per label,
+    row 0 included); 0 for the others and for a body with no such pixel."""
     n_bodies = need.shape[0] - 1
     m = np.zeros((n_bodies + 1, 7))
     h, w = bodies.shape
-    for y in range(h):
-        for x in range(w):
+    for y in range(0, h, SPREAD_STRIDE):
+        for x in range(0, w, SPREAD_STRIDE):
             b = bodies[y, x]
             if b == 0 or not need[b]:
                 continue
