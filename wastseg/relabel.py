@@ -12,7 +12,9 @@ The scales ``s`` make the weights 4/3/3 meaningful: ``normalisation = "fixed"`` 
 constants (``lab_scale`` LAB units, ``depth_scale_mm``, and the superpixel grid step ``S`` for
 xy); ``"region"`` divides each term by its spread over the region's pixels instead. Eq. 8 takes
 the minimum over a set's superpixels, and the pixel takes the label of the nearest set --
-which is the body of the single nearest candidate superpixel.
+which is the body of the single nearest candidate superpixel. Beyond the paper, pieces of
+the ambiguous set that no body fits (fenced by inner edges, or unlike the body they were given
+in depth or colour) become objects of their own (``new_body_*``, docs/algorithm.md).
 
 :func:`refine` then gives every isolated fragment (a connected piece of a label that is not
 its largest piece, or smaller than ``min_fragment_px``) the label most common on its boundary,
@@ -316,8 +318,8 @@ def _off_bodies(out: np.ndarray, ys: np.ndarray, xs: np.ndarray, min_px: int) ->
 
     ``ys, xs`` are the ambiguous pixels whose depth differs by more than ``new_body_step_mm``
     from the superpixel they were given to (:func:`_plane_residual`), or whose colour does
-    (:func:`_colour_off`). The mask of them is
-    opened (3 x 3 cross, pixel noise), split into 4-connected pieces, and a piece of at least
+    (:func:`_colour_off`). The mask of them is opened (3 x 3 cross, pixel noise), split into
+    4-connected pieces, and a piece of at least
     ``min_px`` pixels that is not a thin band (:data:`MIN_PIECE_THICKNESS`) gets a new label
     above every label in ``out``, in raster order of the pieces.
     """

@@ -12,8 +12,9 @@ A segment ``s`` of at most ``wall_max_px`` px is joined to the neighbour ``n`` i
 longest boundary with (4-adjacent pairs, at least :data:`MIN_CONTACT_PX`) when ``n`` is at least
 as large and at least :data:`SHARE` of ``s``'s pixels with depth lie, seen from above (camera
 x, y in mm: the camera looks down at the belt), within ``wall_max_offset_mm`` of the nearest
-pixel of ``n`` within :data:`BAND_PX` px of ``s``. Joins are transitive; the decisions use the
-segments as they are.
+pixel of ``n`` within :data:`BAND_PX` px of ``s``. A segment with depth on fewer than
+:data:`MIN_DEPTH_SHARE` of its pixels is not judged (its points would be its rim's alone, which
+read the top's blurred edge). Joins are transitive; the decisions use the segments as they are.
 
 With heights above the belt (``height_mm``) and ``wall_lean > 0``, a segment that fails that
 test is still a side when it hangs from the edge down towards the belt: its points' heights
