@@ -914,3 +914,49 @@ def test_flood_pieces_equals_per_label_4_connected_labelling(seed) -> None:
             mine = [i for i, (_, _, u) in enumerate(pieces, 1) if u == v]
             best = max(mine, key=lambda i: (size[i], -i)) if mine else 0
             assert main[v] == best
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_line_fit_is_polyfits_line(seed) -> None:
+    rng = np.random.default_rng(seed)
+    t = rng.normal(0, 40, 500)
+    z = 1150 + 0.3 * t + rng.normal(0, 2, 500)
+    z[rng.random(500) < 0.3] = np.nan
+    ok = np.isfinite(z)
+    np.testing.assert_allclose(
+        occlusion._line_fit(t, z), np.polyfit(t[ok], z[ok], 1), rtol=1e-9, atol=1e-9
+    )
+    assert occlusion._line_fit(t[:12], np.where(np.arange(12) < 3, z[:12], np.nan)) is None
+    flat = np.full(20, 5.0) + rng.random(20) * 0.5  # a span under 1 px
+    assert occlusion._line_fit(flat, np.full(20, 1100.0)) is None
+
+
+def _aligned_pair(a, b, cos_min) -> bool:  # noqa: ANN001
+    """The scalar test the batched :func:`occlusion._aligned` replaced."""
+    if abs(float(a.axis @ b.axis)) < cos_min:
+        return False
+    wide = max(a.width, b.width)
+    if wide <= 0 or min(a.width, b.width) < occlusion.WIDTH_RATIO * wide:
+        return False
+    for s, t in ((a, b), (b, a)):
+        normal = np.array([-s.axis[1], s.axis[0]])
+        if abs(float((t.centre - s.centre) @ normal)) > occlusion.MAX_OFFSET_WIDTHS * wide:
+            return False
+    return True
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_batched_alignment_is_the_pairwise_test(seed) -> None:
+    rng = np.random.default_rng(seed)
+    parts = []
+    for k in range(30):
+        ang = rng.choice([0.0, 0.05, 0.1, 1.2]) + rng.normal(0, 0.05)
+        axis = np.array([np.cos(ang), np.sin(ang)])
+        centre = rng.uniform(0, 300, 2) if k % 3 else np.array([150.0, 40.0 * k % 300])
+        width = float(rng.choice([0.0, 10.0, 14.0, 30.0]))
+        parts.append(occlusion._Part(k + 1, 600, centre, axis, width, np.zeros(4, int)))
+    cos_min = np.cos(np.radians(12.0))
+    got = occlusion._aligned(parts, cos_min)
+    want = np.array([[_aligned_pair(a, b, cos_min) for b in parts] for a in parts])
+    np.testing.assert_array_equal(got, want)
+    assert 0 < want.sum() < want.size  # both answers occur

@@ -139,17 +139,15 @@ def join_occluded(labels: np.ndarray, depth_mm: np.ndarray, p: RefineParams) -> 
         return pixels[part.label]
 
     best: dict[int, tuple[float, int]] = {}
-    cos_min = np.cos(np.radians(p.join_max_angle_deg))
-    for i, a in enumerate(parts):
-        for b in parts[i + 1 :]:
-            if not _aligned(a, b, cos_min):
-                continue
-            gap = _gap(a, b, pix(a), pix(b), out, depth_mm, p)
-            if gap is None:
-                continue
-            for u, v in ((a.label, b.label), (b.label, a.label)):
-                if u not in best or gap < best[u][0]:
-                    best[u] = (gap, v)
+    aligned = _aligned(parts, np.cos(np.radians(p.join_max_angle_deg)))
+    for i, j in zip(*np.nonzero(np.triu(aligned, 1)), strict=True):  # row by row, as nested
+        a, b = parts[i], parts[j]
+        gap = _gap(a, b, pix(a), pix(b), out, depth_mm, p)
+        if gap is None:
+            continue
+        for u, v in ((a.label, b.label), (b.label, a.label)):
+            if u not in best or gap < best[u][0]:
+                best[u] = (gap, v)
     if not best:
         return out
     joins = Joins(int(out.max()) + 1)
@@ -192,27 +190,60 @@ def _pixels(part: _Part, labels: np.ndarray, depth_mm: np.ndarray) -> tuple[np.n
 
 
 def _line_fit(t: np.ndarray, z: np.ndarray) -> np.ndarray | None:
-    """(slope, intercept) of depth along the axis, or None without enough depth."""
-    ok = np.isfinite(z)
-    if ok.sum() < 10 or np.ptp(t[ok]) < 1.0:
-        return None
-    return np.polyfit(t[ok], z[ok], 1)
+    """(slope, intercept) of the least-squares line of depth along the axis (``np.polyfit``'s
+    answer, in closed form), or None with fewer than 10 depths or a span under 1 px."""
+    ok, slope, intercept = _line_sums(t, z)
+    return np.array([slope, intercept]) if ok else None
 
 
-def _aligned(a: _Part, b: _Part, cos_min: float) -> bool:
-    """Axes parallel (the cosine of their angle at least ``cos_min``), centroids on each
-    other's axis line, widths alike (moments only)."""
-    cos = abs(float(a.axis @ b.axis))
-    if cos < cos_min:
-        return False
-    wide = max(a.width, b.width)
-    if wide <= 0 or min(a.width, b.width) < WIDTH_RATIO * wide:
-        return False
-    for s, t in ((a, b), (b, a)):
-        normal = np.array([-s.axis[1], s.axis[0]])
-        if abs(float((t.centre - s.centre) @ normal)) > MAX_OFFSET_WIDTHS * wide:
-            return False
-    return True
+@njit(cache=True, nogil=True)
+def _line_sums(t, z):
+    """Whether ``z``'s finite entries are 10 or more over a span of ``t`` of 1 px or more,
+    and the slope and intercept of their least-squares line (centred sums, float64)."""
+    n = 0
+    st = 0.0
+    sz = 0.0
+    lo, hi = np.inf, -np.inf
+    for i in range(t.shape[0]):
+        if np.isfinite(z[i]):
+            n += 1
+            st += t[i]
+            sz += z[i]
+            lo = min(lo, t[i])
+            hi = max(hi, t[i])
+    if n < 10 or hi - lo < 1.0:
+        return False, 0.0, 0.0
+    mt, mz = st / n, sz / n
+    stt = 0.0
+    stz = 0.0
+    for i in range(t.shape[0]):
+        if np.isfinite(z[i]):
+            dt = t[i] - mt
+            stt += dt * dt
+            stz += dt * (z[i] - mz)
+    slope = stz / stt
+    return True, slope, mz - slope * mt
+
+
+def _aligned(parts: list[_Part], cos_min: float) -> np.ndarray:
+    """(n, n) bool, symmetric: the pairs of ``parts`` whose axes are parallel (the cosine of
+    their angle at least ``cos_min``), whose centroids lie on each other's axis line and whose
+    widths are alike (moments only)."""
+    axis = np.array([q.axis for q in parts], np.float64).reshape(-1, 2)
+    centre = np.array([q.centre for q in parts], np.float64).reshape(-1, 2)
+    width = np.array([q.width for q in parts], np.float64)
+    cos = np.abs(axis[:, None, 0] * axis[None, :, 0] + axis[:, None, 1] * axis[None, :, 1])
+    wide = np.maximum(width[:, None], width[None, :])
+    ok = (
+        (cos >= cos_min)
+        & (wide > 0)
+        & (np.minimum(width[:, None], width[None, :]) >= WIDTH_RATIO * wide)
+    )
+    # off[s, t]: how far t's centroid lies from s's axis line
+    dx = centre[None, :, 0] - centre[:, None, 0]
+    dy = centre[None, :, 1] - centre[:, None, 1]
+    off = np.abs(dx * -axis[:, None, 1] + dy * axis[:, None, 0])
+    return ok & (off <= MAX_OFFSET_WIDTHS * wide) & (off.T <= MAX_OFFSET_WIDTHS * wide)
 
 
 def _gap(
