@@ -84,7 +84,8 @@ def test_info_text(rec):
 
 def test_info_reports_the_sensors_depth_step(tmp_path):
     """A coarse sensor (disparity in 1/4 px, fx * baseline = 40.5 px m) 1.4 m above a table:
-    12 mm between depth values, and the crease radius the edges take for it."""
+    12 mm between depth values, and the crease radius and least step edge the edges take for
+    it."""
     table = np.full((coarse_sensor.H, coarse_sensor.W), 1.4)
     frames = [
         Frame(np.zeros(table.shape + (3,), np.uint8), coarse(table, i), K, 10**18 + i * 33_000_000)
@@ -94,11 +95,16 @@ def test_info_reports_the_sensors_depth_step(tmp_path):
     p = run(path)
     assert p.returncode == 0, p.stderr
     line = next(x for x in p.stdout.splitlines() if x.startswith("depth step"))
-    m = re.fullmatch(r"depth step    (\d+\.\d) mm at 1\.40 m \(frame 0\); creases over 6 px", line)
-    assert m and 11.5 <= float(m[1]) <= 12.7, line
+    m = re.fullmatch(
+        r"depth step    (\d+\.\d) mm at 1\.40 m \(frame 0\); creases over 6 px, "
+        r"step edges from (\d+) mm",
+        line,
+    )
+    assert m and 11.5 <= float(m[1]) <= 12.7 and 17 <= int(m[2]) <= 19, line
     d = json.loads(run(path, "--json").stdout)["depth_step"]
     assert d["frame"] == 0 and d["crease_radius_px"] == 6 and 1390 <= d["at_depth_mm"] <= 1410
     assert d["step_mm"] == pytest.approx(float(m[1]), abs=0.05)
+    assert d["step_edge_mm"] == pytest.approx(1.5 * d["step_mm"], abs=0.05)
 
 
 def test_info_json(rec):

@@ -149,6 +149,35 @@ def test_a_fine_sensor_keeps_the_crease_radius() -> None:
     assert crease_radius_px(d, _mask() > 0, KC.fx, p) == 10
 
 
+@pytest.mark.parametrize("seed", [0, 1])
+def test_a_coarse_sensors_terraces_make_no_step_edges(seed: int) -> None:
+    d = coarse(_tilted(0.3), seed, steps=2)  # half-pixel disparities: 24 mm between depths
+    off = EdgeParams(normal_edges=False, step_adapt=False)
+    assert depth_edges(d, _mask(), KC, off).sum() > 100  # a jump of one level answers ~24 mm
+    p = EdgeParams(normal_edges=False)
+    assert not depth_edges(d, _mask(), KC, p).any()
+    # a real step of three of its depth steps (75 mm) is still found, along its whole line
+    z = _tilted(0.3)
+    z[:, 40:] -= 0.075
+    e = depth_edges(coarse(z, seed, steps=2), _mask(), KC, p)
+    assert e[10:50, 36:44].any(axis=1).all()
+
+
+def test_the_step_level_rises_only_above_the_sensors_step() -> None:
+    from wastseg.edges import STEP_LEVEL_MARGIN, _step_levels
+
+    p = EdgeParams()
+    assert _step_levels(1.0, p, 4.0) == _step_levels(1.0, p)  # 1.5 x 4 mm < step_mm
+    assert _step_levels(1.0, p, 12.0)[0] == pytest.approx(STEP_LEVEL_MARGIN * 12.0) == 18.0
+    assert _step_levels(1.0, EdgeParams(step_adapt=False), 12.0) == _step_levels(1.0, p)
+    # the weak level stays: a real step's blurred flanks still join it
+    assert _step_levels(1.0, p, 12.0)[1] == _step_levels(1.0, p)[1]
+    # a fine sensor's edges are the same with and without the rule
+    d = _step_scene() + 0.001 * np.random.default_rng(0).standard_normal((H, W)).astype(np.float32)
+    fixed = EdgeParams(step_adapt=False)
+    assert np.array_equal(depth_edges(d, _mask(), K, p), depth_edges(d, _mask(), K, fixed))
+
+
 def test_thin_edges_are_thinner() -> None:
     d = _step_scene()
     thick = depth_edges(d, _mask(), K, EdgeParams(normal_edges=False, thin=False))

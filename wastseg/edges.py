@@ -23,7 +23,9 @@ either side, in metric units: LCCP's normal discontinuity along four directions)
 ``concave_only`` keeps only valleys (the junction of two touching or stacked objects is concave,
 an object's own ridges are convex). With ``normal_radius_adapt`` the radius grows on a coarse
 sensor, so that one step of its depth quantisation cannot make a crease
-(:func:`crease_radius_px`, from the frame's own depths: :func:`estimate_step_mm`). Hole pixels
+(:func:`crease_radius_px`, from the frame's own depths: :func:`estimate_step_mm`); with
+``step_adapt`` the step detector's strong level rises to :data:`STEP_LEVEL_MARGIN` such steps,
+so that a terrace of the quantisation is no step edge either. Hole pixels
 (depth 0) never create edges: depth is filled from valid neighbours first, and a detector
 sample that falls on an unfilled hole is skipped.
 
@@ -67,6 +69,9 @@ PRUNE_MARGIN = 0.999
 #: Crease radius: one depth step of the sensor may tilt a slope by at most
 #: 1 / CREASE_STEP_MARGIN of the strong crease's (:func:`crease_radius_px`).
 CREASE_STEP_MARGIN = 1.5
+#: Step detector (``step_adapt``): its strong level is at least this many of the sensor's
+#: depth steps, midway between one step (the sensor's) and two (the scene's).
+STEP_LEVEL_MARGIN = 1.5
 #: Crease radius: the widest the sensor's depth step may make it (px).
 MAX_CREASE_RADIUS_PX = 10
 #: Depth-step estimate: histogram range (mm; deeper pixels are not counted) and the fewest
@@ -120,9 +125,14 @@ def depth_edges(
     tight = nonzero_box(local, 0) if box is None else box
     if tight is None:
         return out
-    if p.normal_edges and p.normal_radius_adapt:
+    adapt_radius = p.normal_edges and p.normal_radius_adapt
+    adapt_step = p.method == "step" and p.step_adapt
+    quant = (0.0, 0.0)  # the sensor's depth step and the median depth (mm), when needed
+    if adapt_radius or adapt_step:
         y0, y1, x0, x1 = tight
-        radius = crease_radius_px(depth[y0:y1, x0:x1], local[y0:y1, x0:x1], intrinsics.fx, p)
+        quant = estimate_step_mm(depth[y0:y1, x0:x1], local[y0:y1, x0:x1])
+    if adapt_radius:
+        radius = radius_for_step(*quant, intrinsics.fx, p)
         if radius != p.normal_radius_px:
             p = dataclasses.replace(p, normal_radius_px=radius)
     pad = 2 * max(p.step_radius_px, p.normal_radius_px) + int(np.ceil(3 * p.smooth_px)) + 1
@@ -138,7 +148,7 @@ def depth_edges(
     else:
         sm = _smooth(dmm, mask, p.smooth_px)
         key = _sample_key(valid, loc)  # a sample counts only in its mask
-        hi, lo = _step_levels(sigma * _smoothing_gain(p.smooth_px), p)
+        hi, lo = _step_levels(sigma * _smoothing_gain(p.smooth_px), p, quant[0])
         strong, weak = _seeds(sm, key, intrinsics.fx, p, (hi, lo))
         e = _hysteresis(strong, weak)
     if p.normal_edges and p.method == "sobel":
@@ -729,10 +739,26 @@ def _sobel(dmm: np.ndarray, sigma: float, p: EdgeParams) -> np.ndarray:
     return np.hypot(gx, gy) >= thr
 
 
-def _step_levels(sigma: float, p: EdgeParams) -> tuple[float, float]:
-    """Strong and weak hysteresis levels (mm) of the step detector at noise ``sigma``."""
+def step_level_mm(step_mm: float, p: EdgeParams) -> float:
+    """The step detector's strong level (mm) before its noise term: ``p.step_mm``, or
+    :data:`STEP_LEVEL_MARGIN` of the sensor's depth steps ``step_mm``
+    (:func:`estimate_step_mm`) when ``p.step_adapt`` asks for more.
+
+    Examples
+    --------
+    >>> from wastseg.params import EdgeParams
+    >>> step_level_mm(12.0, EdgeParams()), step_level_mm(4.0, EdgeParams())
+    (18.0, 12.0)
+    """
+    return max(p.step_mm, STEP_LEVEL_MARGIN * step_mm if p.step_adapt else 0.0)
+
+
+def _step_levels(sigma: float, p: EdgeParams, step_q: float = 0.0) -> tuple[float, float]:
+    """Strong and weak hysteresis levels (mm) of the step detector at noise ``sigma``; with
+    ``p.step_adapt`` the strong one is at least :data:`STEP_LEVEL_MARGIN` sensor depth steps
+    ``step_q`` (mm, 0 = not quantised: :func:`estimate_step_mm`)."""
     noise = p.noise_sigmas * np.sqrt(2.0) * sigma
-    hi = max(p.step_mm, noise)
+    hi = max(step_level_mm(step_q, p), noise)
     lo = min(hi, max(p.step_low_mm, 0.5 * noise))
     return hi, lo
 

@@ -402,6 +402,11 @@ class EdgeParams(StageParams):
         help="widen the crease radius on a coarse sensor, so that one depth step of its "
         "quantisation cannot make a crease (beyond the paper)",
     )
+    step_adapt: bool = param(
+        True,
+        help="raise the step detector's strong level above the sensor's own depth step on a "
+        "coarse sensor, so that one step of its quantisation is no edge (beyond the paper)",
+    )
     concave_only: bool = param(True, help="normal edges only where the surface is concave")
     thin: bool = param(
         True, help="step/crease edges: keep only maxima along their direction (1-2 px lines)"

@@ -8,7 +8,7 @@ import json
 import sys
 import warnings
 
-from wastseg.edges import estimate_step_mm, radius_for_step
+from wastseg.edges import estimate_step_mm, radius_for_step, step_level_mm
 from wastseg.errors import RecordingError, RecordingWarning
 from wastseg.io.recording import Recording, RecordingInfo, open_recording
 from wastseg.params import EdgeParams
@@ -23,7 +23,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="describe a recording (topics, frames, intrinsics, ground truth)",
         description="Describe an MCAP recording: topics, schemas, encodings, frame count, "
         "resolution, duration, intrinsics, the depth sensor's step between depth values "
-        "(measured on the first frame, with the crease radius the edges take for it), "
+        "(measured on the first frame, with the crease radius and least step edge the edges "
+        "take for it), "
         "compression and ground truth. With --check, decode "
         "every frame and list each problem on one line (exit status 1 if there is any).",
     )
@@ -99,8 +100,9 @@ def _time(ns: int | None) -> str:
 def depth_step(rec: Recording) -> dict | None:
     """The depth sensor's step between neighbouring depth values, measured on the first
     frame that decodes (:func:`wastseg.edges.estimate_step_mm` over its pixels with depth; 0
-    and 0 when it has too few), and the crease radius the default edge parameters take for it;
-    None when none of the first three frames decodes."""
+    and 0 when it has too few), and the crease radius and the least step edge (mm, before the
+    frame's noise term) the default edge parameters take for it; None when none of the first
+    three frames decodes."""
     for i in range(min(len(rec), 3)):
         try:
             with warnings.catch_warnings():
@@ -115,6 +117,7 @@ def depth_step(rec: Recording) -> dict | None:
             "step_mm": round(step, 2),
             "at_depth_mm": round(median, 1),
             "crease_radius_px": radius_for_step(step, median, frame.intrinsics.fx, EdgeParams()),
+            "step_edge_mm": round(step_level_mm(step, EdgeParams()), 2),
         }
     return None
 
@@ -129,7 +132,7 @@ def _step_line(step: dict | None) -> str:
         return f"depth step    none seen {where}"
     return (
         f"depth step    {step['step_mm']:.1f} mm {where}; creases over "
-        f"{step['crease_radius_px']} px"
+        f"{step['crease_radius_px']} px, step edges from {step['step_edge_mm']:.0f} mm"
     )
 
 
