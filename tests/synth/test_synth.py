@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import dataclasses
 import importlib.util
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -344,11 +346,29 @@ def test_config_file_overrides_fields(tmp_path):
 
 @pytest.mark.parametrize(("name", "height"), [("other_sensor", 1.3), ("coarse_sensor", 1.4)])
 def test_the_shipped_sensor_configs_load(name, height):
-    from pathlib import Path
-
     path = Path(__file__).resolve().parents[2] / "docs" / "synth" / f"{name}.toml"
     c = SynthConfig.load(path)
     assert c.camera_height == height and c.noise_white_px > SynthConfig().noise_white_px
+
+
+_SWEEP = Path(__file__).resolve().parents[2] / "docs" / "synth" / "sweep"
+
+
+@pytest.mark.parametrize("path", sorted(_SWEEP.glob("*.toml")), ids=lambda p: p.stem)
+def test_the_robustness_sweeps_configs_each_change_the_default_scene(path):
+    c = SynthConfig.load(path)
+    changed = {
+        f.name
+        for f in dataclasses.fields(SynthConfig)
+        if getattr(c, f.name) != getattr(SynthConfig(), f.name)
+    }
+    # one physical change each (a few fields of one kind), on the default camera
+    assert 1 <= len(changed) <= 3 and not changed & {"width", "height", "fx", "fy"}, changed
+
+
+def test_the_robustness_sweep_ships_its_eight_configs():
+    # (the test above would pass on an empty folder)
+    assert len(list(_SWEEP.glob("*.toml"))) == 8
 
 
 @pytest.mark.parametrize(
