@@ -57,7 +57,7 @@ import cv2
 import numpy as np
 from numba import njit
 
-from wastseg.labels import Joins, check_shapes, label_stats
+from wastseg.labels import Joins, apply_lut, check_shapes, label_stats
 from wastseg.params import RefineParams
 
 #: Narrower part's width at least this share of the wider one's.
@@ -154,7 +154,7 @@ def join_occluded(labels: np.ndarray, depth_mm: np.ndarray, p: RefineParams) -> 
     for u, (_, v) in best.items():
         if best.get(v, (0.0, -1))[1] == u:  # mutual closest partners
             joins.join(u, v)
-    return joins.lut()[out]
+    return apply_lut(out, joins.lut())  # in place: ``out`` is this call's own copy
 
 
 def _parts(labels: np.ndarray, depth_mm: np.ndarray, min_px: int) -> list[_Part]:
@@ -455,7 +455,7 @@ def join_hidden(
         joins.join(a, b)
     if joins.joined().size == 0:
         return out
-    return joins.lut()[out]
+    return apply_lut(out, joins.lut())  # in place: ``out`` is this call's own copy
 
 
 @njit(cache=True, nogil=True)
