@@ -763,6 +763,44 @@ def test_shrink_steps_match_the_numpy_masks(seed) -> None:
             assert core_area[s] == area[core].sum()
 
 
+def test_shrink_steps_on_the_rings_union_find_match_the_searches() -> None:
+    from wastseg.ambiguous import _rings, _shrink_steps, _shrink_steps_uf
+
+    seen = set()
+    for seed in range(6):
+        rng = np.random.default_rng(seed)
+        n = 80
+        dens = [0.03, 0.06][seed % 2]
+        a = sparse.random(n, n, density=dens, random_state=seed, format="csr")
+        a = ((a + a.T) > 0).tocsr()
+        g = (a.indptr.astype(np.int64), a.indices.astype(np.int64))
+        in_mask = rng.random(n) < 0.85
+        nodes = np.flatnonzero(in_mask)
+        area = rng.integers(1, 100, n)
+        for trial in range(10):
+            initial = in_mask & (rng.random(n) < [0.1, 0.3, 0.6][trial % 3])
+            if initial.sum() < 2:
+                continue
+            density = rng.integers(0, [3, 9][trial % 2], n) / 8.0  # ties at the thresholds
+            top = float(density[initial].max())
+            for max_exp in (0, 1, 4):
+                for min_sp in (1, 3):
+                    args = (nodes, initial, in_mask, density, area, top, max_exp, min_sp)
+                    want = _shrink_steps(*g, *args)
+                    _, _, _, parent, size, added, eff = _rings(
+                        *g, nodes, initial, in_mask, max_exp, min_sp
+                    )
+                    got = _shrink_steps_uf(
+                        *g, parent, size, added, eff, nodes, initial, density, area, top,
+                        max_exp, min_sp,
+                    )  # fmt: skip
+                    np.testing.assert_array_equal(got[0], want[0])
+                    np.testing.assert_array_equal(got[1], want[1])
+                    seen.update(int(v) for v in want[0][1:])
+    # steps skipped (empty or whole core), steps that leave one part and steps that split
+    assert {-1, 1}.issubset(seen) and max(seen) >= 2
+
+
 @pytest.mark.parametrize("seed", range(4))
 def test_pairs_match_numpy_unique_of_the_edge_codes(seed) -> None:
     from wastseg.relabel import _pairs

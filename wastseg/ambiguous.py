@@ -480,10 +480,17 @@ def _expand_and_shrink(
 ):
     """:func:`_expand`, then (when the region does not split, ``shrink`` is on and it has two
     or more superpixels) :func:`_shrink_steps`, in one call; with the region's size and
-    strongest density, the final region's area and the ids (1-based) of both regions."""
-    region, parts, x = _expand(
-        indptr, indices, nodes, initial, in_mask, rim, max_exp, min_sp, rim_close
-    )
+    strongest density, the final region's area and the ids (1-based) of both regions.
+    Without rim closing the shrink steps continue the rings' union-find
+    (:func:`_shrink_steps_uf`: the same answers)."""
+    if rim_close:
+        region, parts, x = _expand(
+            indptr, indices, nodes, initial, in_mask, rim, max_exp, min_sp, rim_close
+        )
+    else:  # the rings' union-find ends holding M_local - initial: the shrink steps go on it
+        region, parts, x, parent, size, added, eff = _rings(
+            indptr, indices, nodes, initial, in_mask, max_exp, min_sp
+        )
     n = initial.shape[0]
     n_initial = 0
     top = -np.inf
@@ -492,9 +499,15 @@ def _expand_and_shrink(
             n_initial += 1
             top = max(top, density[v])
     if parts < 2 and shrink and n_initial > 1:
-        q, core_area = _shrink_steps(
-            indptr, indices, nodes, initial, in_mask, density, area, top, max_exp, min_sp
-        )
+        if rim_close:
+            q, core_area = _shrink_steps(
+                indptr, indices, nodes, initial, in_mask, density, area, top, max_exp, min_sp
+            )
+        else:
+            q, core_area = _shrink_steps_uf(
+                indptr, indices, parent, size, added, eff, nodes, initial, density, area, top,
+                max_exp, min_sp,
+            )  # fmt: skip
     else:
         q = np.full(max(1, max_exp) + 1, -1, np.int64)
         core_area = np.zeros(max(1, max_exp) + 1, np.int64)
@@ -550,6 +563,50 @@ def _shrink_steps(indptr, indices, nodes, initial, in_mask, density, area, top, 
 
 
 @njit(cache=True, nogil=True)
+def _shrink_steps_uf(
+    indptr, indices, parent, size, added, eff, nodes, initial, density, area, top, max_exp,
+    min_sp,
+):  # fmt: skip
+    """:func:`_shrink_steps` from the union-find that :func:`_rings` leaves (the components
+    of ``M_local - initial``, ``eff`` of them effective; updated in place): the cores shrink
+    as the threshold rises, so each step only adds the initial nodes that left the core
+    since the last, lowest density first, instead of searching the whole mask again. The
+    same parts and areas."""
+    steps = max(1, max_exp)
+    q = np.full(steps + 1, -1, np.int64)
+    core_area = np.zeros(steps + 1, np.int64)
+    m = 0
+    for v in nodes:
+        if initial[v]:
+            m += 1
+    ids = np.empty(m, np.int64)
+    dens = np.empty(m)
+    total = 0
+    i = 0
+    for v in nodes:
+        if initial[v]:
+            ids[i] = v
+            dens[i] = density[v]
+            total += area[v]
+            i += 1
+    o = np.argsort(dens, kind="mergesort")
+    j = 0  # initial nodes added so far (out of the core)
+    out_area = 0
+    for s in range(1, steps + 1):
+        thr = top * s / (max_exp + 1)
+        while j < m and density[ids[o[j]]] < thr:  # the core is density >= thr
+            v = ids[o[j]]
+            eff = _uf_add(v, indptr, indices, parent, size, added, eff, min_sp)
+            out_area += area[v]
+            j += 1
+        if j == m or j == 0:  # the core is empty, or all of initial
+            continue
+        q[s] = eff
+        core_area[s] = total - out_area
+    return q, core_area
+
+
+@njit(cache=True, nogil=True)
 def _grow_in(indptr, indices, nodes, member, allowed):
     """``member`` plus its ``allowed`` neighbours, visiting only ``nodes``."""
     out = member.copy()
@@ -565,13 +622,22 @@ def _grow_in(indptr, indices, nodes, member, allowed):
 
 @njit(cache=True, nogil=True)
 def _expand_rings(indptr, indices, nodes, initial, in_mask, max_exp, min_sp):
+    """Eq. 4-5 without rim closing: :func:`_rings`' region, effective parts and x."""
+    region, parts, x, _, _, _, _ = _rings(indptr, indices, nodes, initial, in_mask, max_exp, min_sp)
+    return region, parts, x
+
+
+@njit(cache=True, nogil=True)
+def _rings(indptr, indices, nodes, initial, in_mask, max_exp, min_sp):
     """Eq. 4-5 without rim closing, from one search instead of one per step.
 
     Expansion ``x`` is the set of mask nodes at most ``x`` hops from ``initial`` (through mask
     nodes), so one breadth-first search (to ``max_exp`` hops) gives every ring, and the
     effective parts of every ``M_local - B^x`` come from one union-find that adds the nodes
     farthest first. The loop of :func:`_expand` then runs on those counts: the same region,
-    parts and x.
+    parts and x. Also returns that union-find as it ends (``parent``, ``size``, ``added``
+    and the count of effective components: those of ``M_local - initial``), for
+    :func:`_shrink_steps_uf`.
     """
     n = in_mask.shape[0]
     dist = np.full(n, -1, np.int64)  # hops from initial; -1: farther than max_exp (or never)
@@ -624,7 +690,8 @@ def _expand_rings(indptr, indices, nodes, initial, in_mask, max_exp, min_sp):
     for v in nodes:
         if dist[v] > 0 and dist[v] <= x:
             region[v] = True
-    return region, parts[x], x
+    # the union-find now holds every mask node but the initial ones (parts[0] effective)
+    return region, parts[x], x, parent, size, added, eff
 
 
 @njit(cache=True, nogil=True)
