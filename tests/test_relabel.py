@@ -306,7 +306,8 @@ def test_nearest_search_equals_trying_every_candidate(seed: int) -> None:
     n_sp, k, m = 40, 4, 400
     sp_lab = rng.integers(0, 2, (n_sp, 3)).astype(np.float32) * 5
     sp_dep = rng.integers(0, 4, n_sp).astype(np.float32) * 10 + 1000
-    sp_xy = rng.integers(0, 8, (n_sp, 2)).astype(np.float32) * 4
+    spread = [4, 16][seed % 2]  # candidates in one or two bands, or in many
+    sp_xy = rng.integers(0, 8, (n_sp, 2)).astype(np.float32) * spread
     sp_step = rng.choice([4.0, 4.0, 6.0], n_sp).astype(np.float32)
     cands = [np.sort(rng.choice(n_sp, rng.integers(1, 15), replace=False)) for _ in range(k)]
     cand_ptr = np.r_[0, np.cumsum([c.size for c in cands])].astype(np.int64)
@@ -314,11 +315,12 @@ def test_nearest_search_equals_trying_every_candidate(seed: int) -> None:
     pix_comp = np.sort(rng.integers(0, k, m)).astype(np.int64)
     lab = rng.integers(0, 2, (m, 3)).astype(np.float32) * 5
     dep = rng.integers(0, 4, m).astype(np.float32) * 10 + 1000
-    xy = rng.integers(0, 8, (m, 2)).astype(np.float32) * 4
+    lo, hi = (0, 8) if seed % 2 == 0 else (-1, 9)  # odd seeds: some pixels beyond every band
+    xy = rng.integers(lo, hi, (m, 2)).astype(np.float32) * spread
     s_lab = np.full(k, 10.0, np.float32)
     s_dep = np.full(k, 10.0, np.float32)
     s_xy = np.where(rng.random(k) < 0.5, 0.0, 5.0).astype(np.float32)
-    w = (np.float32(4.0), np.float32(6.0), np.float32(3.0))
+    w = (np.float32(4.0), np.float32(6.0), np.float32(3.0 if seed < 5 else 0.0))  # 0: no bound
     got = _nearest(pix_comp, lab, dep, xy, cand_ptr, cand, sp_lab, sp_dep, sp_xy, sp_step,
                    s_lab, s_dep, s_xy, *w)  # fmt: skip
     wsum = w[0] + w[1] + w[2]

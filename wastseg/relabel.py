@@ -43,6 +43,10 @@ from wastseg.walls import merge_walls
 CROSS = np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], np.uint8)
 #: Spreads below these floors are treated as the floor (region normalisation).
 MIN_SPREAD = {"lab": 1.0, "depth_mm": 1.0, "xy": 1.0}
+#: Eq. 8's search: a region's candidates are kept in horizontal bands this many of their
+#: largest grid steps high (a pixel's nearest lies within a few steps: 2.5x fewer
+#: candidates tried than with one band; the time is flat from 3 to 6).
+NEAREST_BAND_STEPS = 4
 
 
 def relabel(
@@ -623,36 +627,73 @@ def _nearest(
 ):  # fmt: skip
     """Index of the nearest candidate superpixel (Eq. 7-8) of every ambiguous pixel.
 
-    Exact, without trying every candidate: a region's candidates are sorted by x and tried
-    outward from the pixel's x, starting from the previous pixel's answer; the image term
-    alone, ``w_xy |dx| / (S_max wsum)``, bounds the distance of every candidate farther along
-    x, so the search stops once it exceeds the best distance. Ties go to the lower
-    superpixel index, as in a scan of all candidates in index order. The candidates' features
-    (and xy scales) are copied once into arrays in that sorted order: a search reads them
-    consecutively instead of gathering from four superpixel tables.
+    Exact, without trying every candidate: a region's candidates lie in horizontal bands of
+    :data:`NEAREST_BAND_STEPS` grid steps, sorted by x within each; a pixel searches its own
+    band and then the bands above and below, each outward from the pixel's x, starting from
+    the previous pixel's answer. The image term alone, ``w_xy |p - c| / (S_max wsum)``, with
+    ``|p - c|`` at least the x gap and the band's vertical gap, bounds the distance of every
+    candidate farther along x or in a farther band, so a search stops once it exceeds the best
+    distance. Ties go to the lower superpixel index, as in a scan of all candidates in index
+    order. The candidates' features (and xy scales) are copied once into arrays in that
+    sorted order: a search reads them consecutively instead of gathering from four
+    superpixel tables.
     """
     m = pix_comp.shape[0]
     k = cand_ptr.shape[0] - 1
     wsum = w_lab + w_dep + w_xy
-    # each region's candidates sorted by x, and its largest xy scale (a lower bound's divisor)
     ne = cand.shape[0]
     order = np.empty(ne, np.int64)
     cx = np.empty(ne, np.float32)
     f = np.empty((ne, 7), np.float32)  # per sorted candidate: L, a, b, depth, x, y, xy scale
+    # per region: its largest xy scale (a lower bound's divisor), its candidates' least y,
+    # the bands' height and count; band j of region c holds the sorted candidates
+    # bstart[bptr[c] + j] .. bstart[bptr[c] + j + 1], by x (a float64 key: band, then x)
     s_max = np.zeros(k, np.float32)
+    y_min = np.zeros(k, np.float32)
+    band_h = np.ones(k, np.float32)
+    nb = np.zeros(k, np.int64)
+    bptr = np.zeros(k + 1, np.int64)
     for c in range(k):
         a, b = cand_ptr[c], cand_ptr[c + 1]
-        xs = np.empty(b - a, np.float32)
+        lo_y = np.inf
+        hi_y = -np.inf
         for e in range(a, b):
-            xs[e - a] = sp_xy[cand[e], 0]
             sc = s_xy[c] if s_xy[c] > 0 else sp_step[cand[e]]
             if sc > s_max[c]:
                 s_max[c] = sc
-        o = np.argsort(xs, kind="mergesort")
-        for e in range(b - a):
+            yv = sp_xy[cand[e], 1]
+            lo_y = min(lo_y, yv)
+            hi_y = max(hi_y, yv)
+        if b > a:
+            y_min[c] = lo_y
+            band_h[c] = max(np.float32(NEAREST_BAND_STEPS) * s_max[c], np.float32(1.0))
+            nb[c] = int((hi_y - lo_y) / band_h[c]) + 1
+        bptr[c + 1] = bptr[c] + nb[c] + 1
+    bstart = np.empty(bptr[k], np.int64)
+    for c in range(k):
+        a, b = cand_ptr[c], cand_ptr[c + 1]
+        n = b - a
+        key = np.empty(n, np.float64)
+        band = np.empty(n, np.int64)
+        for e in range(a, b):
+            i = cand[e]
+            bj = int((sp_xy[i, 1] - y_min[c]) / band_h[c])
+            if bj >= nb[c]:
+                bj = nb[c] - 1
+            band[e - a] = bj
+            key[e - a] = bj * 1e7 + sp_xy[i, 0]
+        o = np.argsort(key, kind="mergesort")
+        cnt = np.zeros(nb[c] + 1, np.int64)
+        for e in range(n):
+            cnt[band[e] + 1] += 1
+        for j in range(nb[c]):
+            cnt[j + 1] += cnt[j]
+        for j in range(nb[c] + 1):
+            bstart[bptr[c] + j] = a + cnt[j]
+        for e in range(n):
             i = cand[a + o[e]]
             order[a + e] = i
-            cx[a + e] = xs[o[e]]
+            cx[a + e] = sp_xy[i, 0]
             f[a + e, 0] = sp_lab[i, 0]
             f[a + e, 1] = sp_lab[i, 1]
             f[a + e, 2] = sp_lab[i, 2]
@@ -661,10 +702,11 @@ def _nearest(
             f[a + e, 5] = sp_xy[i, 1]
             f[a + e, 6] = s_xy[c] if s_xy[c] > 0 else sp_step[i]
     out = np.empty(m, np.int64)
+    # the margin absorbs float rounding of the bound against the same term inside Eq. 7
+    margin = np.float32(1.0001)
     prev = -1  # sorted position of the previous pixel's answer
     for t in range(m):
         c = pix_comp[t]
-        a, b = cand_ptr[c], cand_ptr[c + 1]
         px = xy[t, 0]
         py = xy[t, 1]
         l0 = lab[t, 0]
@@ -673,16 +715,6 @@ def _nearest(
         z = dep[t]
         sl = s_lab[c]
         sd = s_dep[c]
-        # first candidate with x >= px
-        lo, hi = a, b
-        while lo < hi:
-            mid = (lo + hi) // 2
-            if cx[mid] < px:
-                lo = mid + 1
-            else:
-                hi = mid
-        right = lo
-        left = lo - 1
         best = np.inf
         arg = -1
         pos = -1
@@ -701,33 +733,86 @@ def _nearest(
             best = (w_lab * d_lab + w_dep * d_dep + w_xy * d_xy) / wsum
             arg = order[e]
             pos = e
-        while left >= a or right < b:
-            if right < b and (left < a or cx[right] - px <= px - cx[left]):
-                e = right
-                gap = cx[right] - px
-                right += 1
+        nbc = nb[c]
+        if nbc == 0:
+            out[t] = arg
+            prev = pos
+            continue
+        j0 = int((py - y_min[c]) / band_h[c])
+        if j0 < 0:
+            j0 = 0
+        if j0 >= nbc:
+            j0 = nbc - 1
+        up = True  # bands above j0 still to search
+        down = True
+        for step in range(2 * nbc):
+            if step == 0:
+                j = j0
+            elif step % 2 == 1:
+                if not up:
+                    continue
+                j = j0 - (step + 1) // 2
+                if j < 0:
+                    up = False
+                    continue
             else:
-                e = left
-                gap = px - cx[left]
-                left -= 1
-            # no candidate farther along x can be nearer (the margin absorbs float rounding of
-            # the bound against the same term inside Eq. 7)
-            if gap * scale > best * np.float32(1.0001):
-                break
-            a0 = l0 - f[e, 0]
-            a1 = l1 - f[e, 1]
-            a2 = l2 - f[e, 2]
-            d_lab = np.sqrt(a0 * a0 + a1 * a1 + a2 * a2) / sl
-            d_dep = abs(z - f[e, 3]) / sd
-            b0 = px - f[e, 4]
-            b1 = py - f[e, 5]
-            d_xy = np.sqrt(b0 * b0 + b1 * b1) / f[e, 6]
-            d = (w_lab * d_lab + w_dep * d_dep + w_xy * d_xy) / wsum
-            i = order[e]
-            if d < best or (d == best and i < arg):
-                best = d
-                arg = i
-                pos = e
+                if not down:
+                    continue
+                j = j0 + step // 2
+                if j >= nbc:
+                    down = False
+                    continue
+            # the band's vertical gap (less a hundredth of a pixel for rounding)
+            y_lo = y_min[c] + j * band_h[c]
+            y_hi = y_lo + band_h[c]
+            gy = max(np.float32(0.0), y_lo - py, py - y_hi) - np.float32(0.01)
+            if gy < 0:
+                gy = np.float32(0.0)
+            if gy * scale > best * margin:  # and every band farther on this side
+                if j < j0:
+                    up = False
+                elif j > j0:
+                    down = False
+                continue
+            gy2 = gy * gy
+            a = bstart[bptr[c] + j]
+            b = bstart[bptr[c] + j + 1]
+            lo, hi = a, b  # first candidate with x >= px
+            while lo < hi:
+                mid = (lo + hi) // 2
+                if cx[mid] < px:
+                    lo = mid + 1
+                else:
+                    hi = mid
+            right = lo
+            left = lo - 1
+            while left >= a or right < b:
+                if right < b and (left < a or cx[right] - px <= px - cx[left]):
+                    e = right
+                    gap = cx[right] - px
+                    right += 1
+                else:
+                    e = left
+                    gap = px - cx[left]
+                    left -= 1
+                # no candidate farther along x in this band can be nearer (squared: no root)
+                lim = best * margin
+                if (gap * gap + gy2) * (scale * scale) > lim * lim:
+                    break
+                a0 = l0 - f[e, 0]
+                a1 = l1 - f[e, 1]
+                a2 = l2 - f[e, 2]
+                d_lab = np.sqrt(a0 * a0 + a1 * a1 + a2 * a2) / sl
+                d_dep = abs(z - f[e, 3]) / sd
+                b0 = px - f[e, 4]
+                b1 = py - f[e, 5]
+                d_xy = np.sqrt(b0 * b0 + b1 * b1) / f[e, 6]
+                d = (w_lab * d_lab + w_dep * d_dep + w_xy * d_xy) / wsum
+                i = order[e]
+                if d < best or (d == best and i < arg):
+                    best = d
+                    arg = i
+                    pos = e
         out[t] = arg
         prev = pos
     return out
