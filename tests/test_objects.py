@@ -70,6 +70,31 @@ def test_objects_in_label_order_and_missing_depth() -> None:
     assert objects(np.zeros((H, W), np.int32), depth, K) == ()
 
 
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+def test_nan_and_inf_depth_are_invalid_like_0(bad: float) -> None:
+    """A 32FC1 image decoded by the caller marks invalid pixels with NaN (or inf): the records
+    are those with 0 there, and no other object's are disturbed (a NaN once took the
+    neighbour's grasp point)."""
+    labels = np.zeros((30, 40), np.int32)
+    labels[5:15, 5:15] = 1
+    labels[5:15, 20:30] = 2
+    depth = np.full((30, 40), 1.2, np.float32)
+    depth[5:15, 5:15] = 1.1
+    depth[5:15, 20:30] = 1.15
+    zero = depth.copy()
+    zero[6:14, 6:14] = 0.0
+    odd = depth.copy()
+    odd[6:14, 6:14] = bad
+    k = Intrinsics.default_for(40, 30)
+    for want, got in zip(objects(labels, zero, k), objects(labels, odd, k), strict=True):
+        assert got.grasp_px == want.grasp_px and got.area_px == want.area_px
+        np.testing.assert_array_equal(got.centroid_m, want.centroid_m)
+        np.testing.assert_array_equal(got.grasp_point_m, want.grasp_point_m)
+        np.testing.assert_array_equal(got.obb.extent, want.obb.extent)
+    assert objects(labels, odd, k)[1].grasp_px != (-1, -1)
+    assert np.isnan(odd).any() or np.isinf(odd).any()  # the caller's array is left alone
+
+
 def test_custom_up_direction() -> None:
     labels, depth = _box_scene()
     (o,) = objects(labels, depth, K, up=(0.0, 0.0, 1.0))  # "up" away from the camera

@@ -62,6 +62,26 @@ def test_touching_boxes_become_one_instance_each(model, preset, boxes, n) -> Non
         assert np.bincount(inner.ravel()).max() > 0.97 * inner.size
 
 
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -1.0])
+def test_a_frame_marking_invalid_depth_otherwise_segments_as_with_0(model, bad) -> None:
+    """A 32FC1 image decoded by the caller marks invalid pixels with NaN: the frame stores
+    them as 0, and the whole pipeline gives what it gives with 0 there (with NaN the depth
+    edges once stopped on a division by zero)."""
+    f = box_frame(TWO)
+    z = np.array(f.depth)
+    z[40:50, 30:40] = 0.0  # a dropout on one box, and a border without depth
+    z[:, :4] = 0.0
+    odd = np.where(z > 0, z, np.float32(bad)).astype(np.float32)
+    g = Frame(f.rgb, odd, K, 0, "marked")
+    np.testing.assert_array_equal(g.depth, z)
+    assert np.isnan(odd).any() or np.isinf(odd).any() or (odd < 0).any()  # theirs is left alone
+    a = run(Frame(f.rgb, z, K, 0, "zero"), model)
+    b = run(g, model)
+    for name in a.layers:
+        np.testing.assert_array_equal(a.layers[name], b.layers[name], err_msg=name)
+    assert [o.grasp_px for o in a.objects] == [o.grasp_px for o in b.objects]
+
+
 def test_result_layers_regions_and_timings(model) -> None:
     r = run(box_frame(TWO), model)
     assert set(r.layers) == set(LAYERS)

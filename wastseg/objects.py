@@ -124,7 +124,7 @@ def objects(
     labels : (H, W) integer ndarray
         Final instance labels, 0 = background.
     depth : (H, W) float32 ndarray
-        Depth in metres, 0 = invalid.
+        Depth in metres, 0 = invalid (NaN and inf are invalid too).
     intrinsics : Intrinsics
         Of the depth image.
     up : tuple of 3 floats
@@ -169,6 +169,8 @@ def objects(
     n = int(lc.max())
     k = intrinsics
     dc = np.ascontiguousarray(depth[crop], np.float32)
+    if not np.isfinite(dc).all():  # NaN or inf (a caller's own 32FC1 decoding): invalid, as 0
+        dc = np.where(np.isfinite(dc), dc, np.float32(0.0))
     st = _measure(
         lc,
         dc,

@@ -76,7 +76,8 @@ class Frame:
     rgb : (H, W, 3) uint8 ndarray
         Colour in RGB order, read-only.
     depth : (H, W) float32 ndarray
-        Depth along the optical axis in metres; 0 marks invalid pixels. Read-only.
+        Depth along the optical axis in metres; 0 marks invalid pixels (NaN, inf and negative
+        values, as a 32FC1 image marks them, are stored as 0). Read-only.
     intrinsics : Intrinsics
         Of the depth image (registered to colour).
     timestamp_ns : int
@@ -107,6 +108,8 @@ class Frame:
                 f"`depth` (shape {depth.shape}) does not match the intrinsics "
                 f"({self.intrinsics.height}x{self.intrinsics.width})"
             )
+        if depth.size and not (depth.min() >= 0 and depth.max() < np.inf):  # NaN fails both
+            depth = np.where(np.isfinite(depth) & (depth > 0), depth, np.float32(0.0))
         object.__setattr__(self, "rgb", _readonly(rgb))
         object.__setattr__(self, "depth", _readonly(depth))
 
