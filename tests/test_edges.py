@@ -68,6 +68,16 @@ def test_depth_holes_never_create_edges(p: EdgeParams) -> None:
     assert not depth_edges(d, _mask(), K, p).any()
 
 
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -1.0])
+def test_nan_inf_or_negative_depth_is_invalid_like_0(bad: float) -> None:
+    d = _step_scene() + 0.001 * np.random.default_rng(3).standard_normal((H, W)).astype(np.float32)
+    d[20:30, 20:30] = 0.0
+    odd = np.where(d > 0, d, np.float32(bad)).astype(np.float32)
+    for p in (EdgeParams(), SOBEL):  # (with NaN the step detector stopped on a division by 0)
+        want = depth_edges(d, _mask(), K, p)
+        np.testing.assert_array_equal(depth_edges(odd, _mask(), K, p), want)
+
+
 #: A Kinect's focal length: 2.2 mm per pixel at 1.15 m.
 KF = Intrinsics(525.0, 525.0, 39.5, 29.5, W, H)
 

@@ -66,6 +66,21 @@ def test_depth_channel_makes_superpixels_follow_a_step() -> None:
     assert (np.minimum(left0, right0) > 0.1 * sp0.area).sum() > 0  # colour alone cannot
 
 
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -1.0])
+def test_nan_inf_or_negative_depth_is_invalid_like_0(bad: float) -> None:
+    rgb, depth = _flat()
+    depth[:, 40:] = 1.16
+    depth[20:30, 20:30] = 0.0  # a dropout, filled from its valid neighbours for SLIC
+    odd = np.where(depth > 0, depth, np.float32(bad)).astype(np.float32)
+    local = np.zeros((60, 80), np.int32)
+    local[5:55, 5:75] = 1
+    a = superpixels(rgb, depth, local, SlicParams())
+    b = superpixels(rgb, odd, local, SlicParams())
+    np.testing.assert_array_equal(b.labels, a.labels)
+    np.testing.assert_array_equal(b.depth_mm, a.depth_mm)
+    np.testing.assert_array_equal(b.pixel_depth_mm, a.pixel_depth_mm)
+
+
 def test_features_are_means_of_the_pixels() -> None:
     rgb, depth = _flat()
     rgb[:] = 128

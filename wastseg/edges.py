@@ -51,7 +51,7 @@ from numba import njit
 
 from wastseg.labels import grow_box, nonzero_box
 from wastseg.params import EdgeParams
-from wastseg.types import MM_PER_M, Intrinsics
+from wastseg.types import MM_PER_M, Intrinsics, invalid_as_zero
 
 #: Robust std of a normal sample from its median absolute deviation.
 MAD_TO_SIGMA = 1.4826
@@ -99,7 +99,7 @@ def depth_edges(
     Parameters
     ----------
     depth : (H, W) float32 ndarray
-        Depth in metres; 0 marks invalid pixels.
+        Depth in metres; 0 marks invalid pixels (NaN, inf and negative values too).
     local_masks : (H, W) integer ndarray
         Local-mask ids (0 = background); edges are computed only inside them.
     intrinsics : Intrinsics
@@ -550,7 +550,7 @@ def _validate(
             f"`depth` (shape {depth.shape}) does not match the intrinsics "
             f"({intrinsics.height}x{intrinsics.width})"
         )
-    return depth.astype(np.float32, copy=False), local.astype(np.int32, copy=False)
+    return invalid_as_zero(depth.astype(np.float32, copy=False)), local.astype(np.int32, copy=False)
 
 
 @njit(cache=True, nogil=True)

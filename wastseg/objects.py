@@ -31,7 +31,7 @@ import numpy as np
 from numba import njit
 
 from wastseg.labels import nonzero_box
-from wastseg.types import MM_PER_M, Intrinsics
+from wastseg.types import MM_PER_M, Intrinsics, invalid_as_zero
 
 #: Height band below the object's top that counts as its top surface, mm.
 TOP_BAND_MM: Final = 10.0
@@ -168,9 +168,7 @@ def objects(
     lc = np.ascontiguousarray(lab[crop])
     n = int(lc.max())
     k = intrinsics
-    dc = np.ascontiguousarray(depth[crop], np.float32)
-    if not np.isfinite(dc).all():  # NaN or inf (a caller's own 32FC1 decoding): invalid, as 0
-        dc = np.where(np.isfinite(dc), dc, np.float32(0.0))
+    dc = invalid_as_zero(np.ascontiguousarray(depth[crop], np.float32))
     st = _measure(
         lc,
         dc,

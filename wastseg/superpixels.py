@@ -37,7 +37,7 @@ from numba import njit
 from wastseg.edges import _float_keys, _median32
 from wastseg.labels import grow_box, nonzero_box
 from wastseg.params import SlicParams
-from wastseg.types import MM_PER_M
+from wastseg.types import MM_PER_M, invalid_as_zero
 
 #: A connectivity fragment smaller than this share of S^2 joins its neighbour (skimage: 0.5).
 MIN_SIZE_FACTOR = 0.3
@@ -334,7 +334,8 @@ def _validate(
         )
     if local.size and local.min() < 0:
         raise ValueError("`local_masks` must not contain negative ids")
-    return rgb, depth.astype(np.float32, copy=False), np.ascontiguousarray(local, np.int32)
+    depth = invalid_as_zero(depth.astype(np.float32, copy=False))  # NaN, inf, < 0: as 0
+    return rgb, depth, np.ascontiguousarray(local, np.int32)
 
 
 def _seeds(

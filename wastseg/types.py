@@ -67,6 +67,18 @@ class Intrinsics:
         return cls(f, f, (width - 1) / 2.0, (height - 1) / 2.0, int(width), int(height))
 
 
+def invalid_as_zero(depth: np.ndarray) -> np.ndarray:
+    """``depth`` with NaN, inf and negative values (how a 32FC1 image or a caller may mark
+    invalid pixels) set to 0, this package's mark; the same array when there are none.
+
+    >>> invalid_as_zero(np.array([1.2, np.nan, -1.0, np.inf], np.float32)).tolist()
+    [1.2000000476837158, 0.0, 0.0, 0.0]
+    """
+    if depth.size and not (depth.min() >= 0 and depth.max() < np.inf):  # NaN fails both
+        return np.where(np.isfinite(depth) & (depth > 0), depth, depth.dtype.type(0))
+    return depth
+
+
 @dataclass(frozen=True)
 class Frame:
     """One registered RGB-D frame.
@@ -108,8 +120,7 @@ class Frame:
                 f"`depth` (shape {depth.shape}) does not match the intrinsics "
                 f"({self.intrinsics.height}x{self.intrinsics.width})"
             )
-        if depth.size and not (depth.min() >= 0 and depth.max() < np.inf):  # NaN fails both
-            depth = np.where(np.isfinite(depth) & (depth > 0), depth, np.float32(0.0))
+        depth = invalid_as_zero(depth)
         object.__setattr__(self, "rgb", _readonly(rgb))
         object.__setattr__(self, "depth", _readonly(depth))
 
