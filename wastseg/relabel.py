@@ -620,6 +620,21 @@ def _region_spreads(
     )
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _eq7(f, e, l0, l1, l2, z, px, py, sl, sd, w_lab, w_dep, w_xy, wsum):
+    """Eq. 7: the weighted distance of a pixel (LAB ``l0..l2``, depth ``z``, position
+    ``px, py``) to the sorted candidate ``e`` of :func:`_nearest`'s table ``f``."""
+    a0 = l0 - f[e, 0]
+    a1 = l1 - f[e, 1]
+    a2 = l2 - f[e, 2]
+    d_lab = np.sqrt(a0 * a0 + a1 * a1 + a2 * a2) / sl
+    d_dep = abs(z - f[e, 3]) / sd
+    b0 = px - f[e, 4]
+    b1 = py - f[e, 5]
+    d_xy = np.sqrt(b0 * b0 + b1 * b1) / f[e, 6]
+    return (w_lab * d_lab + w_dep * d_dep + w_xy * d_xy) / wsum
+
+
 @njit(cache=True, nogil=True)
 def _nearest(
     pix_comp, lab, dep, xy, cand_ptr, cand, sp_lab, sp_dep, sp_xy, sp_step,
@@ -721,16 +736,7 @@ def _nearest(
         scale = w_xy / (s_max[c] * wsum)
         if t > 0 and pix_comp[t - 1] == c and prev >= 0:  # the previous answer: a tight bound
             e = prev
-            # Eq. 7 written out twice here: as an inlined numba function it ran 2.6x slower
-            a0 = l0 - f[e, 0]
-            a1 = l1 - f[e, 1]
-            a2 = l2 - f[e, 2]
-            d_lab = np.sqrt(a0 * a0 + a1 * a1 + a2 * a2) / sl
-            d_dep = abs(z - f[e, 3]) / sd
-            b0 = px - f[e, 4]
-            b1 = py - f[e, 5]
-            d_xy = np.sqrt(b0 * b0 + b1 * b1) / f[e, 6]
-            best = (w_lab * d_lab + w_dep * d_dep + w_xy * d_xy) / wsum
+            best = _eq7(f, e, l0, l1, l2, z, px, py, sl, sd, w_lab, w_dep, w_xy, wsum)
             arg = order[e]
             pos = e
         nbc = nb[c]
@@ -799,15 +805,7 @@ def _nearest(
                 lim = best * margin
                 if (gap * gap + gy2) * (scale * scale) > lim * lim:
                     break
-                a0 = l0 - f[e, 0]
-                a1 = l1 - f[e, 1]
-                a2 = l2 - f[e, 2]
-                d_lab = np.sqrt(a0 * a0 + a1 * a1 + a2 * a2) / sl
-                d_dep = abs(z - f[e, 3]) / sd
-                b0 = px - f[e, 4]
-                b1 = py - f[e, 5]
-                d_xy = np.sqrt(b0 * b0 + b1 * b1) / f[e, 6]
-                d = (w_lab * d_lab + w_dep * d_dep + w_xy * d_xy) / wsum
+                d = _eq7(f, e, l0, l1, l2, z, px, py, sl, sd, w_lab, w_dep, w_xy, wsum)
                 i = order[e]
                 if d < best or (d == best and i < arg):
                     best = d
